@@ -1,0 +1,131 @@
+//! The one door to floating-point maths in the core.
+//!
+//! Every transcendental function goes through here, so that a build picks
+//! exactly one implementation: `libm` (the default — correctly rounded or
+//! close to it, identical on every platform, so a seeded run gives the same
+//! plan bit for bit everywhere) or, with the `micromath` feature, micromath's
+//! fast approximations for parts without an FPU. Calls are never made through
+//! `f32`'s inherent methods, which need `std`.
+
+#[cfg(feature = "micromath")]
+use micromath::F32Ext;
+
+macro_rules! unary {
+    ($($(#[$doc:meta])* $name:ident => $libm:ident;)*) => {$(
+        $(#[$doc])*
+        #[inline]
+        #[must_use]
+        pub fn $name(x: f32) -> f32 {
+            #[cfg(feature = "micromath")]
+            { F32Ext::$name(x) }
+            #[cfg(not(feature = "micromath"))]
+            { libm::$libm(x) }
+        }
+    )*};
+}
+
+unary! {
+    /// Square root.
+    sqrt => sqrtf;
+    /// `e^x`.
+    exp => expf;
+    /// Natural logarithm.
+    ln => logf;
+    /// Sine of an angle in radians.
+    sin => sinf;
+    /// Cosine of an angle in radians.
+    cos => cosf;
+    /// Tangent of an angle in radians.
+    tan => tanf;
+    /// Arc sine, in radians.
+    asin => asinf;
+    /// Arc tangent, in radians.
+    atan => atanf;
+    /// Largest integer not above `x`.
+    floor => floorf;
+    /// Nearest integer, halves away from zero.
+    round => roundf;
+}
+
+/// Four-quadrant arc tangent of `y / x`, in radians.
+#[inline]
+#[must_use]
+pub fn atan2(y: f32, x: f32) -> f32 {
+    #[cfg(feature = "micromath")]
+    {
+        F32Ext::atan2(y, x)
+    }
+    #[cfg(not(feature = "micromath"))]
+    {
+        libm::atan2f(y, x)
+    }
+}
+
+/// `x` raised to the power `y`.
+#[inline]
+#[must_use]
+pub fn powf(x: f32, y: f32) -> f32 {
+    #[cfg(feature = "micromath")]
+    {
+        F32Ext::powf(x, y)
+    }
+    #[cfg(not(feature = "micromath"))]
+    {
+        libm::powf(x, y)
+    }
+}
+
+/// Absolute value (exact in both back-ends).
+#[inline]
+#[must_use]
+pub fn abs(x: f32) -> f32 {
+    libm::fabsf(x)
+}
+
+/// `σ(x) = 1 / (1 + e^-x)` (SPEC, preamble).
+#[inline]
+#[must_use]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp(-x))
+}
+
+/// `min(1, max(0, x))` (SPEC, preamble). NaN stays NaN; callers reject
+/// non-finite inputs before they get here.
+#[inline]
+#[must_use]
+pub fn clamp01(x: f32) -> f32 {
+    x.clamp(0.0, 1.0)
+}
+
+/// Wraps an angle to `(-π, π]`.
+#[inline]
+#[must_use]
+pub fn wrap_to_pi(x: f32) -> f32 {
+    use core::f32::consts::PI;
+    let two_pi = 2.0 * PI;
+    let y = x + PI;
+    let wrapped = y - two_pi * floor(y / two_pi);
+    wrapped - PI
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sigmoid_is_half_at_zero() {
+        assert!((sigmoid(0.0) - 0.5).abs() < 1e-7);
+        assert!(sigmoid(20.0) > 0.999_999);
+    }
+
+    #[test]
+    fn wrap_keeps_angles_in_range() {
+        use core::f32::consts::PI;
+        for k in -20..=20 {
+            let x = k as f32 * 0.7;
+            let w = wrap_to_pi(x);
+            assert!((-PI - 1e-5..=PI + 1e-5).contains(&w), "{x} -> {w}");
+            assert!((sin(w) - sin(x)).abs() < 1e-4 && (cos(w) - cos(x)).abs() < 1e-4);
+        }
+    }
+}

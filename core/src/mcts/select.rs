@@ -1,0 +1,195 @@
+//! Selection rules of the search (SPEC §8): trust-aware PUCT (paper Eq. 7)
+//! and UCB1, the degraded fallback and the "without Dirichlet policy"
+//! ablation.
+
+use crate::policy::ActionValues;
+use crate::{Action, math};
+use serde::{Deserialize, Serialize};
+
+/// Search hyper-parameters with SPEC's defaults (SPEC §8).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SearchConfig {
+    /// Simulations per plan `K`, 50.
+    pub simulations: u32,
+    /// Cut-off depth in policy steps, 10.
+    pub depth: u32,
+    /// Discount `gamma`, 0.99.
+    pub gamma: f32,
+    /// A simulation stops once `gamma^d < tau`, 0.01.
+    pub tau: f32,
+    /// Prior weight `lambda` of PUCT, 1.0.
+    pub lambda: f32,
+    /// Exploration constant of UCB1, `sqrt 2`.
+    pub c_uct: f32,
+    /// Below this `C_t` the planner falls back to UCB1, 0.05.
+    pub trust_floor: f32,
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        SearchConfig {
+            simulations: 50,
+            depth: 10,
+            gamma: 0.99,
+            tau: 0.01,
+            lambda: 1.0,
+            c_uct: core::f32::consts::SQRT_2,
+            trust_floor: 0.05,
+        }
+    }
+}
+
+impl SearchConfig {
+    /// `q_scale = Σ_{k<depth} gamma^k`, the largest discounted return of
+    /// `[0, 1]` step rewards, so `Q / q_scale` lies in `[0, 1]` (SPEC §8).
+    #[must_use]
+    pub fn q_scale(&self) -> f32 {
+        q_scale(self.gamma, self.depth)
+    }
+}
+
+/// `Σ_{k<depth} gamma^k` (SPEC §8); 1 for depth 0 so division stays safe.
+#[must_use]
+pub fn q_scale(gamma: f32, depth: u32) -> f32 {
+    let mut sum = 0.0f32;
+    let mut term = 1.0f32;
+    for _ in 0..depth {
+        sum += term;
+        term *= gamma;
+    }
+    if sum > 0.0 { sum } else { 1.0 }
+}
+
+/// Which rule picks the action to descend at a node (SPEC §8).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum SelectionRule {
+    /// Trust-aware PUCT, paper Eq. 7 (the default).
+    #[default]
+    TrustPuct,
+    /// UCB1: the fallback and the "without Dirichlet policy" ablation.
+    Ucb1,
+}
+
+/// The statistics of one node's actions: mean return `q` (not normalised)
+/// and visit count `n`, in SPEC §1 index order.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct NodeStats {
+    /// Mean discounted return `Q(h, a)`.
+    pub q: ActionValues,
+    /// Visits `N(h, a)`.
+    pub n: [u32; Action::COUNT],
+}
+
+/// PUCT scores `Q/q_scale + lambda C_t π(a) sqrt(N(h)) / (1 + N(h,a))`
+/// (SPEC §8).
+#[must_use]
+pub fn puct_scores(
+    stats: &NodeStats,
+    prior: &ActionValues,
+    trust: f32,
+    lambda: f32,
+    q_scale: f32,
+) -> ActionValues {
+    let total: u32 = stats.n.iter().sum();
+    let root = math::sqrt(total as f32);
+    let mut scores = [0.0f32; Action::COUNT];
+    for (((s, q), n), p) in scores.iter_mut().zip(&stats.q).zip(&stats.n).zip(prior) {
+        *s = q / q_scale + lambda * trust * p * root / (1.0 + *n as f32);
+    }
+    scores
+}
+
+/// The PUCT choice: the highest score; ties to the larger prior, then the
+/// lower index (SPEC §8). NaN scores never win.
+#[must_use]
+pub fn puct_choice(scores: &ActionValues, prior: &ActionValues) -> Action {
+    let mut best = 0usize;
+    for i in 1..Action::COUNT {
+        let (s, p) = (
+            scores.get(i).copied().unwrap_or(f32::NAN),
+            prior.get(i).copied().unwrap_or(0.0),
+        );
+        let (bs, bp) = (
+            scores.get(best).copied().unwrap_or(f32::NAN),
+            prior.get(best).copied().unwrap_or(0.0),
+        );
+        if s > bs || (s == bs && p > bp) || (bs.is_nan() && !s.is_nan()) {
+            best = i;
+        }
+    }
+    Action::from_index(best).unwrap_or(Action::Idle)
+}
+
+/// The UCB1 choice `Qn + c sqrt(ln N(h) / N(h,a))`, each untried action
+/// first in index order (SPEC §8); ties to the lower index.
+#[must_use]
+pub fn ucb1_choice(stats: &NodeStats, c_uct: f32, q_scale: f32) -> Action {
+    if let Some(i) = stats.n.iter().position(|&n| n == 0) {
+        return Action::from_index(i).unwrap_or(Action::Idle);
+    }
+    let total: u32 = stats.n.iter().sum();
+    let log_total = math::ln(total as f32);
+    let mut best = (0usize, f32::NEG_INFINITY);
+    for (i, (q, n)) in stats.q.iter().zip(&stats.n).enumerate() {
+        let s = q / q_scale + c_uct * math::sqrt(log_total / *n as f32);
+        if s > best.1 {
+            best = (i, s);
+        }
+    }
+    Action::from_index(best.0).unwrap_or(Action::Idle)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fresh_node_follows_the_prior() {
+        let stats = NodeStats::default();
+        let prior = [0.1, 0.2, 0.1, 0.5, 0.1];
+        let scores = puct_scores(&stats, &prior, 1.0, 1.0, 9.56);
+        assert_eq!(scores, [0.0; 5]);
+        assert_eq!(puct_choice(&scores, &prior), Action::Faster);
+        assert_eq!(puct_choice(&scores, &[0.2; 5]), Action::LaneLeft);
+    }
+
+    #[test]
+    fn scores_follow_eq_7() {
+        let stats = NodeStats {
+            q: [1.0, 2.0, 0.0, 4.0, 0.5],
+            n: [1, 2, 0, 4, 1],
+        };
+        let prior = [0.2; 5];
+        let s = puct_scores(&stats, &prior, 0.5, 1.0, 2.0);
+        let root = 8.0f32.sqrt();
+        assert!((s[3] - (2.0 + 0.5 * 0.2 * root / 5.0)).abs() < 1e-6);
+        assert!((s[2] - (0.5 * 0.2 * root)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn ucb1_tries_everything_first() {
+        let stats = NodeStats {
+            q: [1.0; 5],
+            n: [1, 1, 0, 1, 0],
+        };
+        assert_eq!(
+            ucb1_choice(&stats, core::f32::consts::SQRT_2, 1.0),
+            Action::LaneRight
+        );
+        let tried = NodeStats {
+            q: [0.0, 0.0, 0.0, 5.0, 0.0],
+            n: [3; 5],
+        };
+        assert_eq!(
+            ucb1_choice(&tried, core::f32::consts::SQRT_2, 1.0),
+            Action::Faster
+        );
+    }
+
+    #[test]
+    fn q_scale_of_the_defaults() {
+        let q = SearchConfig::default().q_scale();
+        assert!((q - 9.561_792).abs() < 1e-4, "{q}");
+    }
+}

@@ -1,0 +1,326 @@
+//! The Dirichlet trust policy (SPEC §7, paper Eqs. 6 and 14): the LLM's
+//! action votes become a prior, trust sharpens it, an EMA carries it across
+//! cycles, and one draw per cycle gives the search its `π`.
+
+use crate::rng::{uniform_open01, uniform01};
+use crate::{Action, math};
+use core::fmt;
+use rand_core::Rng;
+use serde::{Deserialize, Serialize};
+
+/// A value per action, in SPEC §1 index order.
+pub type ActionValues = [f32; Action::COUNT];
+
+/// Why the policy could not be computed. Nothing changes when one is returned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PolicyError {
+    /// An input or parameter was NaN or infinite, or an `alpha` not positive.
+    NonFinite,
+    /// `M = 0`.
+    NoQueries,
+    /// More votes than queries.
+    TooManyAnswers,
+}
+
+impl fmt::Display for PolicyError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PolicyError::NonFinite => f.write_str("non-finite input, parameter or concentration"),
+            PolicyError::NoQueries => f.write_str("no query was made (M = 0)"),
+            PolicyError::TooManyAnswers => f.write_str("more action votes than queries"),
+        }
+    }
+}
+
+/// Policy hyper-parameters with SPEC's defaults (SPEC §7).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PolicyConfig {
+    /// Floor `eps` of every action's share, 0.1.
+    pub eps: f32,
+    /// Trust sharpening `beta`, 1.5.
+    pub beta: f32,
+    /// EMA weight `gamma_diri` of the new target, 0.3.
+    pub gamma_diri: f32,
+    /// Use the mean `alpha / Σ alpha` instead of a draw.
+    pub use_mean: bool,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        PolicyConfig {
+            eps: 0.1,
+            beta: 1.5,
+            gamma_diri: 0.3,
+            use_mean: false,
+        }
+    }
+}
+
+/// How many of a cycle's answers recommended each action.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ActionVotes {
+    /// Count per action, in SPEC §1 index order.
+    pub counts: [u16; Action::COUNT],
+}
+
+impl ActionVotes {
+    /// Counts one recommendation.
+    pub fn add(&mut self, action: Action) {
+        if let Some(c) = self.counts.get_mut(action.index()) {
+            *c = c.saturating_add(1);
+        }
+    }
+
+    /// Number of votes counted.
+    #[must_use]
+    pub fn total(&self) -> u32 {
+        self.counts.iter().map(|&c| u32::from(c)).sum()
+    }
+
+    /// The most recommended action, ties to the lower index; `None` without
+    /// any vote.
+    #[must_use]
+    pub fn majority(&self) -> Option<Action> {
+        crate::trust::majority_index(&self.counts).and_then(Action::from_index)
+    }
+}
+
+/// The action prior `f(a) = count(a) / M + eps` (SPEC §7).
+pub fn action_prior(
+    votes: &ActionVotes,
+    m: u16,
+    config: &PolicyConfig,
+) -> Result<ActionValues, PolicyError> {
+    if m == 0 {
+        return Err(PolicyError::NoQueries);
+    }
+    if votes.total() > u32::from(m) {
+        return Err(PolicyError::TooManyAnswers);
+    }
+    if !config.eps.is_finite() {
+        return Err(PolicyError::NonFinite);
+    }
+    let m = f32::from(m);
+    Ok(votes.counts.map(|n| f32::from(n) / m + config.eps))
+}
+
+/// The target `alpha~(a) = f(a) (1 + beta C_t)` (SPEC §7).
+pub fn dirichlet_target(
+    prior: &ActionValues,
+    trust: f32,
+    config: &PolicyConfig,
+) -> Result<ActionValues, PolicyError> {
+    if !trust.is_finite() || !config.beta.is_finite() || prior.iter().any(|f| !f.is_finite()) {
+        return Err(PolicyError::NonFinite);
+    }
+    let scale = 1.0 + config.beta * trust;
+    Ok(prior.map(|f| f * scale))
+}
+
+/// `alpha / Σ alpha`; uniform when the sum is not positive.
+#[must_use]
+pub fn normalise(alpha: &ActionValues) -> ActionValues {
+    let sum: f32 = alpha.iter().sum();
+    if sum > 0.0 && sum.is_finite() {
+        alpha.map(|a| a / sum)
+    } else {
+        [1.0 / Action::COUNT as f32; Action::COUNT]
+    }
+}
+
+/// The Dirichlet concentration carried across cycles (SPEC §7).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DirichletPolicy {
+    alpha: Option<ActionValues>,
+}
+
+impl DirichletPolicy {
+    /// A policy at `t = 0` (no concentration yet).
+    #[must_use]
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A policy that continues from a known `alpha_{t-1}`.
+    #[must_use]
+    pub fn with_alpha(alpha: ActionValues) -> Self {
+        DirichletPolicy { alpha: Some(alpha) }
+    }
+
+    /// The current concentration `alpha_t`, once one cycle has run.
+    #[must_use]
+    pub fn alpha(&self) -> Option<ActionValues> {
+        self.alpha
+    }
+
+    /// Forgets the history (back to `t = 0`).
+    pub fn reset(&mut self) {
+        self.alpha = None;
+    }
+
+    /// Moves `alpha_t` towards this cycle's target: the target itself at
+    /// `t = 0` or with `smooth = false` (the "without adaptive update"
+    /// ablation), otherwise the EMA with weight `gamma_diri`.
+    pub fn update(
+        &mut self,
+        target: &ActionValues,
+        smooth: bool,
+        config: &PolicyConfig,
+    ) -> Result<ActionValues, PolicyError> {
+        if target.iter().any(|a| !a.is_finite() || *a <= 0.0) || !config.gamma_diri.is_finite() {
+            return Err(PolicyError::NonFinite);
+        }
+        let next = match (self.alpha, smooth) {
+            (Some(prev), true) => blend(&prev, target, config.gamma_diri),
+            _ => *target,
+        };
+        self.alpha = Some(next);
+        Ok(next)
+    }
+
+    /// The mean `alpha_t / Σ alpha_t` (uniform at `t = 0`).
+    #[must_use]
+    pub fn mean(&self) -> ActionValues {
+        normalise(&self.alpha.unwrap_or([1.0; Action::COUNT]))
+    }
+
+    /// `π` for this cycle: one Dirichlet draw, or the mean with
+    /// `config.use_mean` (uniform at `t = 0`).
+    pub fn draw<R: Rng + ?Sized>(&self, rng: &mut R, config: &PolicyConfig) -> ActionValues {
+        match self.alpha {
+            Some(alpha) if !config.use_mean => sample_dirichlet(&alpha, rng),
+            _ => self.mean(),
+        }
+    }
+}
+
+/// `(1 - g) prev + g target`, element-wise (SPEC §7).
+#[must_use]
+pub fn blend(prev: &ActionValues, target: &ActionValues, gamma: f32) -> ActionValues {
+    let mut out = *prev;
+    for (o, t) in out.iter_mut().zip(target) {
+        *o = (1.0 - gamma) * *o + gamma * t;
+    }
+    out
+}
+
+/// Most rejections Marsaglia–Tsang may take before the draw falls back to
+/// the mean of its gamma (`d`); the acceptance rate is above 95 %, so a
+/// sound generator never gets near it, and the loop stays bounded.
+const MAX_REJECTIONS: u32 = 64;
+
+/// A standard normal variate (Box–Muller, cosine branch).
+pub fn standard_normal<R: Rng + ?Sized>(rng: &mut R) -> f32 {
+    let u1 = uniform_open01(rng);
+    let u2 = uniform01(rng);
+    math::sqrt(-2.0 * math::ln(u1)) * math::cos(2.0 * core::f32::consts::PI * u2)
+}
+
+/// A `Gamma(shape, 1)` variate by Marsaglia and Tsang (2000); shapes below 1
+/// use the boost `Gamma(shape + 1) U^(1/shape)`. Non-positive or non-finite
+/// shapes give 0.
+pub fn sample_gamma<R: Rng + ?Sized>(shape: f32, rng: &mut R) -> f32 {
+    if !(shape.is_finite() && shape > 0.0) {
+        return 0.0;
+    }
+    if shape < 1.0 {
+        let boost = math::powf(uniform_open01(rng), 1.0 / shape);
+        return sample_gamma(shape + 1.0, rng) * boost;
+    }
+    let d = shape - 1.0 / 3.0;
+    let c = 1.0 / math::sqrt(9.0 * d);
+    for _ in 0..MAX_REJECTIONS {
+        let x = standard_normal(rng);
+        let t = 1.0 + c * x;
+        if t <= 0.0 {
+            continue;
+        }
+        let v = t * t * t;
+        let u = uniform_open01(rng);
+        let x2 = x * x;
+        if u < 1.0 - 0.0331 * x2 * x2 || math::ln(u) < 0.5 * x2 + d * (1.0 - v + math::ln(v)) {
+            return d * v;
+        }
+    }
+    d
+}
+
+/// One draw from `Dirichlet(alpha)`: normalised gamma variates (SPEC §7).
+/// Falls back to the mean if every variate underflows to 0.
+pub fn sample_dirichlet<R: Rng + ?Sized>(alpha: &ActionValues, rng: &mut R) -> ActionValues {
+    let mut draw = [0.0f32; Action::COUNT];
+    for (d, a) in draw.iter_mut().zip(alpha) {
+        *d = sample_gamma(*a, rng);
+    }
+    let sum: f32 = draw.iter().sum();
+    if sum > 0.0 && sum.is_finite() {
+        draw.map(|g| g / sum)
+    } else {
+        normalise(alpha)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Pcg32;
+    use rand_core::SeedableRng;
+
+    #[test]
+    fn prior_target_and_ema_follow_spec() {
+        let cfg = PolicyConfig::default();
+        let mut votes = ActionVotes::default();
+        [Action::Faster, Action::Faster, Action::Idle]
+            .iter()
+            .for_each(|a| votes.add(*a));
+        let f = action_prior(&votes, 5, &cfg).unwrap_or_default();
+        assert_eq!(f, [0.1, 0.3, 0.1, 0.5, 0.1]);
+        let target = dirichlet_target(&f, 0.5, &cfg).unwrap_or_default();
+        assert!((target[3] - 0.5 * 1.75).abs() < 1e-6);
+
+        let mut policy = DirichletPolicy::new();
+        let first = policy.update(&target, true, &cfg).unwrap_or_default();
+        assert_eq!(first, target, "t = 0 takes the target");
+        let other = [1.0; 5];
+        let second = policy.update(&other, true, &cfg).unwrap_or_default();
+        assert!((second[0] - (0.7 * target[0] + 0.3)).abs() < 1e-6);
+        assert_eq!(votes.majority(), Some(Action::Faster));
+    }
+
+    #[test]
+    fn samples_lie_on_the_simplex_and_track_the_mean() {
+        let mut rng = Pcg32::seed_from_u64(9);
+        let alpha = [0.2, 3.0, 0.5, 8.0, 1.0];
+        let mut mean = [0.0f32; 5];
+        let n = 4000;
+        for _ in 0..n {
+            let d = sample_dirichlet(&alpha, &mut rng);
+            assert!((d.iter().sum::<f32>() - 1.0).abs() < 1e-4);
+            assert!(d.iter().all(|x| (0.0..=1.0).contains(x)));
+            for (m, x) in mean.iter_mut().zip(d) {
+                *m += x / n as f32;
+            }
+        }
+        let want = normalise(&alpha);
+        for (m, w) in mean.iter().zip(want) {
+            assert!((m - w).abs() < 0.02, "{mean:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let cfg = PolicyConfig::default();
+        assert_eq!(
+            action_prior(&ActionVotes::default(), 0, &cfg),
+            Err(PolicyError::NoQueries)
+        );
+        let mut policy = DirichletPolicy::new();
+        assert_eq!(
+            policy.update(&[f32::NAN; 5], true, &cfg),
+            Err(PolicyError::NonFinite)
+        );
+        assert_eq!(policy.alpha(), None, "a refused update changes nothing");
+        assert_eq!(sample_gamma(-1.0, &mut Pcg32::seed_from_u64(1)), 0.0);
+    }
+}

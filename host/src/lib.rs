@@ -1,0 +1,11 @@
+//! # ctrail-host
+//!
+//! The std side of ctrail: it feeds the no_std core (`ctrail-core`) and
+//! carries its output away. It never re-implements a core computation.
+//!
+//! - [`conform`]: runs the language-neutral conformance fixtures
+//!   (`SPEC §10`, `docs/fixtures.md`) against the core.
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+
+pub mod conform;
