@@ -22,6 +22,7 @@ pub mod config;
 pub mod math;
 pub mod mcts;
 pub mod metrics;
+pub mod observation;
 pub mod parse;
 pub mod policy;
 pub mod relation;

@@ -1,7 +1,8 @@
-//! Monte Carlo tree search over the compact simulator (SPEC §8). This
-//! release holds the selection rules; the fixed-arena tree arrives with the
-//! planner.
+//! Monte Carlo tree search over a world model (SPEC §8, paper Algorithm 1):
+//! the selection rules and the fixed-arena tree.
 
 pub mod select;
+pub mod tree;
 
 pub use select::{SearchConfig, SelectionRule};
+pub use tree::{Guidance, SearchError, SearchReport, Transition, Tree, WorldModel};

@@ -1,0 +1,703 @@
+//! The fixed-arena, open-loop search tree of paper Algorithm 1 (SPEC §8).
+//!
+//! A node is an action history from the root; the world model is re-run
+//! from the root state along the history in every simulation (open loop),
+//! so the tree stores statistics only, never states. Each simulation
+//! descends by the selection rule, expands the first missing node, values it
+//! by a uniform random rollout to the cut-off, and backs the discounted
+//! return up the path. The path lives in a fixed buffer of [`MAX_DEPTH`]
+//! entries, nothing recurses, and a full arena only stops expansion (the
+//! refusals are counted in the report).
+
+use super::select::{self, NodeStats, SearchConfig, SelectionRule};
+use crate::policy::ActionValues;
+use crate::relation::Pose;
+use crate::{Action, math};
+use core::fmt;
+use rand_core::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Default node capacity of the arena: each simulation adds at most one
+/// node, so this holds five times SPEC's `K = 50`.
+pub const DEFAULT_NODES: usize = 256;
+/// Deepest cut-off a search accepts (the size of its path buffer).
+pub const MAX_DEPTH: usize = 32;
+/// Predicted ego poses a report carries.
+pub const PREDICTED_STEPS: usize = 5;
+
+/// What the search needs of a world model: one policy step of the ego's
+/// meta-action, and the ego's pose. `Clone` forks it per simulation.
+pub trait WorldModel: Clone {
+    /// Advances one policy step with the ego executing `action`.
+    fn step(&mut self, action: Action) -> Transition;
+    /// The ego's pose now.
+    fn ego_pose(&self) -> Pose;
+}
+
+/// The outcome of one policy step of the world model.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Transition {
+    /// Step reward in `[0, 1]` (other values are clamped, non-finite ones read as 0).
+    pub reward: f32,
+    /// Collision, off road or end of episode: the simulation stops here.
+    pub terminal: bool,
+}
+
+/// Why a search could not run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SearchError {
+    /// `depth` is 0 or above [`MAX_DEPTH`].
+    BadDepth,
+    /// `simulations` is 0.
+    NoSimulations,
+    /// The arena cannot hold even the root.
+    NoCapacity,
+    /// The prior, trust or a search parameter is NaN or infinite.
+    NonFinite,
+}
+
+impl fmt::Display for SearchError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SearchError::BadDepth => write!(f, "search depth must be 1 to {MAX_DEPTH}"),
+            SearchError::NoSimulations => f.write_str("a search needs at least one simulation"),
+            SearchError::NoCapacity => f.write_str("the node arena cannot hold the root"),
+            SearchError::NonFinite => f.write_str("non-finite prior, trust or search parameter"),
+        }
+    }
+}
+
+/// Statistics of one root action.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RootAction {
+    /// Visits `N(root, a)`.
+    pub visits: u32,
+    /// Mean discounted return `Q(root, a)` (not normalised; 0 unvisited).
+    pub q: f32,
+    /// The prior `π(a)` the search used.
+    pub prior: f32,
+}
+
+/// One step of the principal variation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PredictedStep {
+    /// The action taken.
+    pub action: Action,
+    /// The ego's pose after it, as the world model predicts.
+    pub pose: Pose,
+    /// Whether the step follows the tree's most-visited path (`false`: the
+    /// tree ended and the prediction continues with `IDLE`).
+    pub in_tree: bool,
+}
+
+/// What a search found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SearchReport {
+    /// The action with most root visits (ties: higher `Q`, then lower index).
+    pub choice: Action,
+    /// Per root action, in SPEC §1 index order.
+    pub root: [RootAction; Action::COUNT],
+    /// Simulations run.
+    pub simulations: u32,
+    /// Expansions refused because the arena was full.
+    pub refused_expansions: u32,
+    /// Nodes in the tree at the end.
+    pub nodes: u32,
+    /// The principal variation with predicted ego poses.
+    pub predicted: heapless::Vec<PredictedStep, PREDICTED_STEPS>,
+}
+
+/// Sentinel of a missing child.
+const NO_CHILD: u32 = u32::MAX;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Node {
+    children: [u32; Action::COUNT],
+    visits: [u32; Action::COUNT],
+    return_sum: ActionValues,
+}
+
+impl Node {
+    const EMPTY: Node = Node {
+        children: [NO_CHILD; Action::COUNT],
+        visits: [0; Action::COUNT],
+        return_sum: [0.0; Action::COUNT],
+    };
+
+    fn stats(&self) -> NodeStats {
+        let mut q = [0.0f32; Action::COUNT];
+        for ((q, w), n) in q.iter_mut().zip(&self.return_sum).zip(&self.visits) {
+            if *n > 0 {
+                *q = w / *n as f32;
+            }
+        }
+        NodeStats { q, n: self.visits }
+    }
+
+    fn child(&self, action: Action) -> Option<u32> {
+        self.children
+            .get(action.index())
+            .copied()
+            .filter(|&c| c != NO_CHILD)
+    }
+}
+
+/// One entry of a simulation's path: where it was, what it did, what it got.
+#[derive(Clone, Copy)]
+struct PathStep {
+    node: u32,
+    action: Action,
+    reward: f32,
+}
+
+/// How one search picks actions inside the tree.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Guidance {
+    /// The rule.
+    pub rule: SelectionRule,
+    /// `π`, per action (used by PUCT at every node: the LLM was asked about
+    /// the root's scene, and its prior is the only one there is).
+    pub prior: ActionValues,
+    /// `C_t`, the weight of the prior (PUCT only).
+    pub trust: f32,
+}
+
+/// The search tree in a fixed arena of `NODES` nodes (about 60 bytes each).
+#[derive(Clone, Debug)]
+pub struct Tree<const NODES: usize = DEFAULT_NODES> {
+    nodes: heapless::Vec<Node, NODES>,
+}
+
+impl<const NODES: usize> Default for Tree<NODES> {
+    fn default() -> Self {
+        Tree {
+            nodes: heapless::Vec::new(),
+        }
+    }
+}
+
+impl<const NODES: usize> Tree<NODES> {
+    /// An empty arena.
+    #[must_use]
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Runs `config.simulations` simulations from `root` and reports the
+    /// choice (SPEC §8). The arena is cleared first.
+    pub fn search<M: WorldModel, R: Rng + ?Sized>(
+        &mut self,
+        root: &M,
+        guidance: &Guidance,
+        config: &SearchConfig,
+        rng: &mut R,
+    ) -> Result<SearchReport, SearchError> {
+        let depth = usize::try_from(config.depth).unwrap_or(usize::MAX);
+        if depth == 0 || depth > MAX_DEPTH {
+            return Err(SearchError::BadDepth);
+        }
+        if config.simulations == 0 {
+            return Err(SearchError::NoSimulations);
+        }
+        let parameters = [
+            guidance.trust,
+            config.gamma,
+            config.tau,
+            config.lambda,
+            config.c_uct,
+        ];
+        if !parameters
+            .iter()
+            .chain(guidance.prior.iter())
+            .all(|v| v.is_finite())
+        {
+            return Err(SearchError::NonFinite);
+        }
+        self.nodes.clear();
+        self.nodes
+            .push(Node::EMPTY)
+            .map_err(|_| SearchError::NoCapacity)?;
+
+        let q_scale = config.q_scale();
+        let mut refused = 0u32;
+        let mut path = [PathStep {
+            node: 0,
+            action: Action::Idle,
+            reward: 0.0,
+        }; MAX_DEPTH];
+        for _ in 0..config.simulations {
+            let mut model = root.clone();
+            let mut node = 0u32;
+            let mut steps = 0usize;
+            let mut discount = 1.0f32;
+            let mut leaf_value = 0.0f32;
+            while steps < depth && discount >= config.tau {
+                let action = self.select(node, guidance, config, q_scale);
+                let transition = model.step(action);
+                let reward = sanitise(transition.reward);
+                if let Some(slot) = path.get_mut(steps) {
+                    *slot = PathStep {
+                        node,
+                        action,
+                        reward,
+                    };
+                }
+                steps += 1;
+                discount *= config.gamma;
+                if transition.terminal {
+                    break;
+                }
+                if let Some(child) = self.nodes.get(node as usize).and_then(|n| n.child(action)) {
+                    node = child;
+                    continue;
+                }
+                if !self.expand(node, action) {
+                    refused = refused.saturating_add(1);
+                }
+                leaf_value = rollout(&mut model, steps, depth, discount, config, rng);
+                break;
+            }
+            self.backpropagate(path.get(..steps).unwrap_or(&[]), leaf_value, config.gamma);
+        }
+        Ok(self.report(root, guidance, config.simulations, refused))
+    }
+
+    fn select(
+        &self,
+        node: u32,
+        guidance: &Guidance,
+        config: &SearchConfig,
+        q_scale: f32,
+    ) -> Action {
+        let stats = self
+            .nodes
+            .get(node as usize)
+            .map(Node::stats)
+            .unwrap_or_default();
+        match guidance.rule {
+            SelectionRule::TrustPuct => {
+                let scores = select::puct_scores(
+                    &stats,
+                    &guidance.prior,
+                    guidance.trust,
+                    config.lambda,
+                    q_scale,
+                );
+                select::puct_choice(&scores, &guidance.prior)
+            }
+            SelectionRule::Ucb1 => select::ucb1_choice(&stats, config.c_uct, q_scale),
+        }
+    }
+
+    /// Adds the child `(node, action)`; `false` when the arena is full.
+    fn expand(&mut self, node: u32, action: Action) -> bool {
+        let Ok(index) = u32::try_from(self.nodes.len()) else {
+            return false;
+        };
+        if index == NO_CHILD || self.nodes.push(Node::EMPTY).is_err() {
+            return false;
+        }
+        if let Some(slot) = self
+            .nodes
+            .get_mut(node as usize)
+            .and_then(|n| n.children.get_mut(action.index()))
+        {
+            *slot = index;
+        }
+        true
+    }
+
+    fn backpropagate(&mut self, path: &[PathStep], leaf_value: f32, gamma: f32) {
+        let mut value = leaf_value;
+        for step in path.iter().rev() {
+            value = step.reward + gamma * value;
+            if let Some(node) = self.nodes.get_mut(step.node as usize) {
+                let a = step.action.index();
+                if let (Some(n), Some(w)) = (node.visits.get_mut(a), node.return_sum.get_mut(a)) {
+                    *n = n.saturating_add(1);
+                    *w += value;
+                }
+            }
+        }
+    }
+
+    fn report<M: WorldModel>(
+        &self,
+        root: &M,
+        guidance: &Guidance,
+        simulations: u32,
+        refused: u32,
+    ) -> SearchReport {
+        let root_node = self.nodes.first().copied().unwrap_or(Node::EMPTY);
+        let stats = root_node.stats();
+        let mut root_actions = [RootAction::default(); Action::COUNT];
+        for (i, r) in root_actions.iter_mut().enumerate() {
+            *r = RootAction {
+                visits: stats.n.get(i).copied().unwrap_or(0),
+                q: stats.q.get(i).copied().unwrap_or(0.0),
+                prior: guidance.prior.get(i).copied().unwrap_or(0.0),
+            };
+        }
+        SearchReport {
+            choice: most_visited(&stats),
+            root: root_actions,
+            simulations,
+            refused_expansions: refused,
+            nodes: u32::try_from(self.nodes.len()).unwrap_or(u32::MAX),
+            predicted: self.principal_variation(root),
+        }
+    }
+
+    /// Follows the most-visited path from the root for up to
+    /// [`PREDICTED_STEPS`] steps, continuing with `IDLE` past the tree.
+    fn principal_variation<M: WorldModel>(
+        &self,
+        root: &M,
+    ) -> heapless::Vec<PredictedStep, PREDICTED_STEPS> {
+        let mut predicted = heapless::Vec::new();
+        let mut model = root.clone();
+        let mut node = Some(0u32);
+        for _ in 0..PREDICTED_STEPS {
+            let here = node
+                .and_then(|i| self.nodes.get(i as usize))
+                .filter(|n| n.visits.iter().any(|&v| v > 0));
+            let (action, in_tree) = match here {
+                Some(n) => (most_visited(&n.stats()), true),
+                None => (Action::Idle, false),
+            };
+            node = here.and_then(|n| n.child(action));
+            let transition = model.step(action);
+            let step = PredictedStep {
+                action,
+                pose: model.ego_pose(),
+                in_tree,
+            };
+            if predicted.push(step).is_err() || transition.terminal {
+                break;
+            }
+        }
+        predicted
+    }
+}
+
+/// Most visits, then higher `Q`, then lower index (SPEC §8).
+fn most_visited(stats: &NodeStats) -> Action {
+    let mut best = 0usize;
+    for i in 1..Action::COUNT {
+        let (n, q) = (
+            stats.n.get(i).copied().unwrap_or(0),
+            stats.q.get(i).copied().unwrap_or(0.0),
+        );
+        let (bn, bq) = (
+            stats.n.get(best).copied().unwrap_or(0),
+            stats.q.get(best).copied().unwrap_or(0.0),
+        );
+        if n > bn || (n == bn && q > bq) {
+            best = i;
+        }
+    }
+    Action::from_index(best).unwrap_or(Action::Idle)
+}
+
+fn sanitise(reward: f32) -> f32 {
+    if reward.is_finite() {
+        math::clamp01(reward)
+    } else {
+        0.0
+    }
+}
+
+/// Uniform random actions from `steps` to the cut-off; the return is
+/// discounted from the leaf (its first reward counts in full).
+fn rollout<M: WorldModel, R: Rng + ?Sized>(
+    model: &mut M,
+    mut steps: usize,
+    depth: usize,
+    mut discount: f32,
+    config: &SearchConfig,
+    rng: &mut R,
+) -> f32 {
+    let mut value = 0.0f32;
+    let mut weight = 1.0f32;
+    while steps < depth && discount >= config.tau {
+        let action = uniform_action(rng);
+        let transition = model.step(action);
+        value += weight * sanitise(transition.reward);
+        if transition.terminal {
+            break;
+        }
+        weight *= config.gamma;
+        discount *= config.gamma;
+        steps += 1;
+    }
+    value
+}
+
+/// A uniform action, without modulo bias (Lemire's multiply-shift).
+fn uniform_action<R: Rng + ?Sized>(rng: &mut R) -> Action {
+    let index = (u64::from(rng.next_u32()) * Action::COUNT as u64) >> 32;
+    Action::from_index(usize::try_from(index).unwrap_or(0)).unwrap_or(Action::Idle)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Pcg32;
+    use rand_core::SeedableRng;
+
+    /// A lane on a line: FASTER earns 1, SLOWER 0.2, the rest 0.5; with a
+    /// wall, LANE_LEFT from lane 0 is a crash.
+    #[derive(Clone, Copy)]
+    struct Line {
+        x: f32,
+        lane: i32,
+        wall: bool,
+    }
+
+    impl WorldModel for Line {
+        fn step(&mut self, action: Action) -> Transition {
+            match action {
+                Action::Faster => {
+                    self.x += 2.0;
+                    Transition {
+                        reward: 1.0,
+                        terminal: false,
+                    }
+                }
+                Action::Slower => {
+                    self.x += 0.5;
+                    Transition {
+                        reward: 0.2,
+                        terminal: false,
+                    }
+                }
+                Action::LaneLeft if self.wall && self.lane == 0 => Transition {
+                    reward: 0.0,
+                    terminal: true,
+                },
+                Action::LaneLeft => {
+                    self.lane -= 1;
+                    Transition {
+                        reward: 0.5,
+                        terminal: false,
+                    }
+                }
+                Action::LaneRight => {
+                    self.lane += 1;
+                    Transition {
+                        reward: 0.5,
+                        terminal: false,
+                    }
+                }
+                Action::Idle => {
+                    self.x += 1.0;
+                    Transition {
+                        reward: 0.5,
+                        terminal: false,
+                    }
+                }
+            }
+        }
+
+        fn ego_pose(&self) -> Pose {
+            Pose {
+                x: self.x,
+                y: 4.0 * self.lane as f32,
+                heading: 0.0,
+            }
+        }
+    }
+
+    fn guidance(rule: SelectionRule, prior: ActionValues) -> Guidance {
+        Guidance {
+            rule,
+            prior,
+            trust: 1.0,
+        }
+    }
+
+    #[test]
+    fn the_search_finds_the_best_action_under_both_rules() {
+        let config = SearchConfig {
+            simulations: 200,
+            ..SearchConfig::default()
+        };
+        for rule in [SelectionRule::TrustPuct, SelectionRule::Ucb1] {
+            let mut tree: Tree = Tree::new();
+            let report = tree
+                .search(
+                    &Line {
+                        x: 0.0,
+                        lane: 0,
+                        wall: false,
+                    },
+                    &guidance(rule, [0.2; 5]),
+                    &config,
+                    &mut Pcg32::seed_from_u64(1),
+                )
+                .unwrap();
+            assert_eq!(report.choice, Action::Faster, "{rule:?}: {report:?}");
+            assert_eq!(report.root.iter().map(|r| r.visits).sum::<u32>(), 200);
+            assert_eq!(report.refused_expansions, 0);
+            assert!(
+                report
+                    .predicted
+                    .first()
+                    .is_some_and(|p| p.action == Action::Faster && p.pose.x == 2.0)
+            );
+        }
+    }
+
+    #[test]
+    fn a_crash_is_worth_nothing() {
+        let config = SearchConfig {
+            simulations: 100,
+            ..SearchConfig::default()
+        };
+        let mut tree: Tree = Tree::new();
+        let model = Line {
+            x: 0.0,
+            lane: 0,
+            wall: true,
+        };
+        let report = tree
+            .search(
+                &model,
+                &guidance(SelectionRule::Ucb1, [0.2; 5]),
+                &config,
+                &mut Pcg32::seed_from_u64(2),
+            )
+            .unwrap();
+        let left = report.root[Action::LaneLeft.index()];
+        assert_eq!(left.q, 0.0);
+        assert!(left.visits < report.root[Action::Faster.index()].visits);
+    }
+
+    #[test]
+    fn a_confident_prior_concentrates_the_visits() {
+        let config = SearchConfig {
+            simulations: 50,
+            ..SearchConfig::default()
+        };
+        let mut tree: Tree = Tree::new();
+        let model = Line {
+            x: 0.0,
+            lane: 1,
+            wall: false,
+        };
+        let mut rng = Pcg32::seed_from_u64(3);
+        let flat = tree
+            .search(
+                &model,
+                &guidance(SelectionRule::TrustPuct, [0.2; 5]),
+                &config,
+                &mut rng,
+            )
+            .unwrap();
+        let sharp = tree
+            .search(
+                &model,
+                &guidance(SelectionRule::TrustPuct, [0.02, 0.02, 0.02, 0.92, 0.02]),
+                &config,
+                &mut rng,
+            )
+            .unwrap();
+        let faster = |r: &SearchReport| r.root[Action::Faster.index()].visits;
+        assert!(
+            faster(&sharp) > faster(&flat),
+            "{} vs {}",
+            faster(&sharp),
+            faster(&flat)
+        );
+    }
+
+    #[test]
+    fn a_full_arena_keeps_searching_and_counts_refusals() {
+        let config = SearchConfig {
+            simulations: 40,
+            ..SearchConfig::default()
+        };
+        let mut tree: Tree<4> = Tree::new();
+        let report = tree
+            .search(
+                &Line {
+                    x: 0.0,
+                    lane: 1,
+                    wall: false,
+                },
+                &guidance(SelectionRule::Ucb1, [0.2; 5]),
+                &config,
+                &mut Pcg32::seed_from_u64(5),
+            )
+            .unwrap();
+        assert_eq!(report.nodes, 4);
+        assert_eq!(report.root.iter().map(|r| r.visits).sum::<u32>(), 40);
+        assert!(
+            report.refused_expansions >= 30,
+            "{}",
+            report.refused_expansions
+        );
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_report() {
+        let config = SearchConfig::default();
+        let g = guidance(SelectionRule::TrustPuct, [0.1, 0.3, 0.1, 0.4, 0.1]);
+        let model = Line {
+            x: 0.0,
+            lane: 1,
+            wall: false,
+        };
+        let a = Tree::<256>::new()
+            .search(&model, &g, &config, &mut Pcg32::seed_from_u64(11))
+            .unwrap();
+        let b = Tree::<256>::new()
+            .search(&model, &g, &config, &mut Pcg32::seed_from_u64(11))
+            .unwrap();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn bad_configurations_are_errors() {
+        let mut tree: Tree = Tree::new();
+        let model = Line {
+            x: 0.0,
+            lane: 1,
+            wall: false,
+        };
+        let g = guidance(SelectionRule::TrustPuct, [0.2; 5]);
+        let mut rng = Pcg32::seed_from_u64(1);
+        let deep = SearchConfig {
+            depth: 33,
+            ..SearchConfig::default()
+        };
+        assert_eq!(
+            tree.search(&model, &g, &deep, &mut rng).err(),
+            Some(SearchError::BadDepth)
+        );
+        let none = SearchConfig {
+            simulations: 0,
+            ..SearchConfig::default()
+        };
+        assert_eq!(
+            tree.search(&model, &g, &none, &mut rng).err(),
+            Some(SearchError::NoSimulations)
+        );
+        let nan = Guidance {
+            trust: f32::NAN,
+            ..g
+        };
+        assert_eq!(
+            tree.search(&model, &nan, &SearchConfig::default(), &mut rng)
+                .err(),
+            Some(SearchError::NonFinite)
+        );
+        let mut empty: Tree<0> = Tree::new();
+        assert_eq!(
+            empty
+                .search(&model, &g, &SearchConfig::default(), &mut rng)
+                .err(),
+            Some(SearchError::NoCapacity)
+        );
+    }
+}
