@@ -24,6 +24,7 @@ pub mod mcts;
 pub mod metrics;
 pub mod observation;
 pub mod parse;
+pub mod planner;
 pub mod policy;
 pub mod relation;
 pub mod rng;

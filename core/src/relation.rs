@@ -5,11 +5,12 @@
 use crate::{Relation, math};
 use core::fmt;
 use nalgebra::Vector2;
+use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
 /// A planar pose in highway-env's world frame: `x` along the road (m), `y`
 /// to the right (m), heading (rad, 0 along `+x`, positive towards `+y`).
-#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize, MaxSize)]
 pub struct Pose {
     /// Longitudinal position, m.
     pub x: f32,

@@ -4,6 +4,7 @@
 
 use crate::{Relation, VehicleId, math};
 use core::fmt;
+use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
 /// Why a trust value could not be computed. Nothing is changed when one is
@@ -187,7 +188,7 @@ pub fn mean_trust(values: &[f32]) -> f32 {
 }
 
 /// A vehicle state as kinematic trust compares it (SPEC §4).
-#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize, MaxSize)]
 pub struct KinematicState {
     /// Speed, m/s.
     pub speed: f32,
@@ -261,7 +262,7 @@ pub fn decay(reward: f32, config: &TrustConfig) -> Result<f32, TrustError> {
 }
 
 /// One neighbour's trust pair `(c_i_llm, c_i_kin)`.
-#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize, MaxSize)]
 pub struct TrustPair {
     /// Commonsense trust, in `[0, 1]`.
     pub llm: f32,

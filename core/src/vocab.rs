@@ -2,6 +2,7 @@
 //! (SPEC §1), with their indices, names and the spellings the parser accepts.
 
 use core::fmt;
+use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
 /// A vehicle's identifier, as it appears in prompts and replies.
@@ -9,7 +10,9 @@ pub type VehicleId = u32;
 
 /// A high-level driving meta-action (SPEC §1). The discriminant is the index
 /// in highway-env's `DiscreteMetaAction` order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, MaxSize,
+)]
 #[repr(u8)]
 pub enum Action {
     /// Change to the lane on the left (lower lane index).
@@ -25,7 +28,9 @@ pub enum Action {
 }
 
 /// A spatial relation from the ego to another vehicle (SPEC §1).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, MaxSize,
+)]
 #[repr(u8)]
 pub enum Relation {
     /// Same lane, in front.

@@ -4,6 +4,7 @@
 
 use crate::policy::ActionValues;
 use crate::{Action, math};
+use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
 /// Search hyper-parameters with SPEC's defaults (SPEC §8).
@@ -62,7 +63,7 @@ pub fn q_scale(gamma: f32, depth: u32) -> f32 {
 }
 
 /// Which rule picks the action to descend at a node (SPEC §8).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, MaxSize)]
 pub enum SelectionRule {
     /// Trust-aware PUCT, paper Eq. 7 (the default).
     #[default]

@@ -14,6 +14,7 @@ use crate::policy::ActionValues;
 use crate::relation::Pose;
 use crate::{Action, math};
 use core::fmt;
+use postcard::experimental::max_size::MaxSize;
 use rand_core::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -68,7 +69,7 @@ impl fmt::Display for SearchError {
 }
 
 /// Statistics of one root action.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, MaxSize)]
 pub struct RootAction {
     /// Visits `N(root, a)`.
     pub visits: u32,
@@ -79,7 +80,7 @@ pub struct RootAction {
 }
 
 /// One step of the principal variation.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
 pub struct PredictedStep {
     /// The action taken.
     pub action: Action,
@@ -91,7 +92,7 @@ pub struct PredictedStep {
 }
 
 /// What a search found.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
 pub struct SearchReport {
     /// The action with most root visits (ties: higher `Q`, then lower index).
     pub choice: Action,

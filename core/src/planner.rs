@@ -1,0 +1,728 @@
+//! The paper's closed loop as one value (Algorithm 1, SPEC §6–§8):
+//! `recall` turns the LLM's parsed answers into trust, `plan` draws the
+//! Dirichlet prior and searches the world model, `update` takes the reward
+//! that steers the next cycle's trust decay.
+//!
+//! The planner owns the trust table, the Dirichlet concentration, the RNG
+//! and the search arena, all in fixed memory; it is generic over the world
+//! model ([`PlanningModel`]), which the compact simulator implements.
+//! It degrades to UCB1 (SPEC §8) when no answer was valid, when `C_t` is
+//! below the trust floor, or when the caller says the LLM missed its
+//! deadline, and says so in the [`Plan`].
+
+use crate::mcts::tree::{Guidance, PREDICTED_STEPS, PredictedStep, RootAction, Tree, WorldModel};
+use crate::mcts::{SearchError, SelectionRule};
+use crate::observation::{Observation, VehicleObservation};
+use crate::parse::Reply;
+use crate::policy::{self, ActionValues, ActionVotes, DirichletPolicy, PolicyError};
+use crate::relation::{self, RelationError};
+use crate::rng::Pcg32;
+use crate::trust::{
+    self, FreshTrust, KinematicState, RelationVotes, TrustError, TrustPair, TrustTable, UpdateMode,
+};
+use crate::{Action, Config, VehicleId};
+use core::fmt;
+use postcard::experimental::max_size::MaxSize;
+use rand_core::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+/// What the planner needs of a world model beyond the search's
+/// [`WorldModel`]: construction from an observation, the ego alone on the
+/// same road (SPEC §6.5), and vehicles' kinematic states.
+pub trait PlanningModel: WorldModel {
+    /// Why a model could not be built.
+    type Error: Copy + fmt::Debug;
+    /// The world model of this observation.
+    fn from_observation<const N: usize>(observation: &Observation<N>) -> Result<Self, Self::Error>;
+    /// The same road and ego with no other vehicle.
+    fn without_traffic(&self) -> Self;
+    /// The ego's state (SPEC §4).
+    fn ego_state(&self) -> KinematicState;
+    /// A vehicle's state, if it is in the model.
+    fn vehicle_state(&self, id: VehicleId) -> Option<KinematicState>;
+}
+
+/// Ablations of the paper's Table (each switch off reproduces one row).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, MaxSize)]
+pub struct Ablation {
+    /// "Without trust": `C_t` fixed at 1.
+    pub without_trust: bool,
+    /// "Without Dirichlet policy": UCB1 instead of trust-aware PUCT.
+    pub without_dirichlet: bool,
+    /// "Without adaptive update": fresh trust only, no EMA of `alpha`.
+    pub without_adaptive_update: bool,
+}
+
+/// Why a cycle's search ran degraded on UCB1 (SPEC §8).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
+pub enum Degradation {
+    /// No answer of this cycle was valid.
+    NoValidAnswer,
+    /// `C_t` was below `trust_floor`.
+    LowTrust,
+    /// The LLM missed its deadline.
+    DeadlineMissed,
+}
+
+impl Degradation {
+    /// The name used in logs.
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            Degradation::NoValidAnswer => "no_valid_answer",
+            Degradation::LowTrust => "low_trust",
+            Degradation::DeadlineMissed => "deadline_missed",
+        }
+    }
+}
+
+/// Why a planner call failed. Its state is unchanged when one is returned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PlanError<E> {
+    /// The observation holds NaN or infinite numbers.
+    NonFinite,
+    /// The world model could not be built from the observation.
+    Model(E),
+    /// `plan` was called without a `recall` for this cycle.
+    NoRecall,
+    /// More answers than the counters hold (over 65 535).
+    TooManyAnswers,
+    /// Trust computation failed.
+    Trust(TrustError),
+    /// The policy failed.
+    Policy(PolicyError),
+    /// The search refused its configuration.
+    Search(SearchError),
+}
+
+impl<E: fmt::Debug> fmt::Display for PlanError<E> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PlanError::NonFinite => f.write_str("observation holds non-finite numbers"),
+            PlanError::Model(e) => write!(f, "world model: {e:?}"),
+            PlanError::NoRecall => f.write_str("plan() needs a recall() first"),
+            PlanError::TooManyAnswers => f.write_str("more answers than 65535"),
+            PlanError::Trust(e) => write!(f, "trust: {e}"),
+            PlanError::Policy(e) => write!(f, "policy: {e}"),
+            PlanError::Search(e) => write!(f, "search: {e}"),
+        }
+    }
+}
+
+/// One neighbour's trust in a [`TrustReport`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct NeighbourTrust {
+    /// The neighbour.
+    pub id: VehicleId,
+    /// This cycle's fresh commonsense trust `~c_i_llm` (SPEC §3).
+    pub fresh_llm: f32,
+    /// This cycle's fresh kinematic trust `~c_i_kin` (SPEC §6.2).
+    pub fresh_kin: f32,
+    /// The updated pair (SPEC §6.3).
+    pub trust: TrustPair,
+    /// Per-relation trust `c_0i` (SPEC §6.4).
+    pub relation_trust: f32,
+    /// The majority relation the LLM gave (index of SPEC §1), if any.
+    pub majority: Option<crate::Relation>,
+    /// The oracle relation (SPEC §2).
+    pub oracle: crate::Relation,
+}
+
+/// What `recall` found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct TrustReport<const N: usize = { crate::observation::DEFAULT_NEIGHBOURS }> {
+    /// The cycle.
+    pub cycle: u64,
+    /// Queries `M` (failed ones included).
+    pub queries: u16,
+    /// Answers that carried a valid action or at least one valid pair.
+    pub valid_answers: u16,
+    /// Votes per action.
+    pub action_votes: [u16; Action::COUNT],
+    /// The majority action, if any answer named one.
+    pub majority_action: Option<Action>,
+    /// Mean fresh commonsense trust over the neighbours (`c_llm`, SPEC §3).
+    pub c_llm: f32,
+    /// Feasibility of the majority action (`c_kin`, SPEC §6.5).
+    pub c_kin: f32,
+    /// Scalar trust `C_t` (SPEC §6.6; 1 under "without trust").
+    pub c_t: f32,
+    /// `gamma_t` of the update (SPEC §6.3).
+    pub gamma_t: f32,
+    /// The Dirichlet concentration after this cycle (SPEC §7).
+    pub alpha: ActionValues,
+    /// Relation prediction accuracy of this cycle's valid pairs against the
+    /// oracle: (correct, total) (SPEC §9).
+    pub rpa: (u32, u32),
+    /// Per neighbour.
+    pub neighbours: heapless::Vec<NeighbourTrust, N>,
+}
+
+/// The planner's output for one cycle: plain data, postcard with `MaxSize`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct Plan {
+    /// The cycle it answers.
+    pub cycle: u64,
+    /// The observation's sequence number it answers.
+    pub observation: u64,
+    /// The meta-action to execute.
+    pub action: Action,
+    /// `C_t` the search used.
+    pub c_t: f32,
+    /// The rule that searched.
+    pub rule: SelectionRule,
+    /// Why it degraded to UCB1, if it did.
+    pub degraded: Option<Degradation>,
+    /// The prior `π` drawn for this cycle.
+    pub prior: ActionValues,
+    /// Per root action: visits, Q and prior.
+    pub root: [RootAction; Action::COUNT],
+    /// Predicted ego poses along the principal variation.
+    pub predicted: heapless::Vec<PredictedStep, PREDICTED_STEPS>,
+    /// Expansions the full arena refused.
+    pub refused_expansions: u32,
+    /// Simulations run.
+    pub simulations: u32,
+}
+
+/// What `update` found.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct UpdateReport {
+    /// The reward taken (clamped to `[0, 1]`).
+    pub reward: f32,
+    /// Kinematic trust of the ego's predicted state against the next
+    /// observation (SPEC §4): how well the world model foresaw the step.
+    pub ego_consistency: Option<f32>,
+}
+
+struct Cycle<M> {
+    model: M,
+    sequence: u64,
+    c_t: f32,
+    no_valid_answer: bool,
+}
+
+/// The C-TRAIL planner with `N` neighbour slots and a `NODES`-node arena.
+pub struct Planner<
+    M: PlanningModel,
+    const N: usize = { crate::observation::DEFAULT_NEIGHBOURS },
+    const NODES: usize = { crate::mcts::tree::DEFAULT_NODES },
+> {
+    config: Config,
+    ablation: Ablation,
+    table: TrustTable<N>,
+    policy: DirichletPolicy,
+    rng: Pcg32,
+    tree: Tree<NODES>,
+    cycle: u64,
+    reward: Option<f32>,
+    current: Option<Cycle<M>>,
+    predicted_ego: Option<KinematicState>,
+}
+
+impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> {
+    /// A planner with `config`, `ablation` and the seed of every draw.
+    #[must_use]
+    pub fn new(config: Config, ablation: Ablation, seed: u64) -> Self {
+        Planner {
+            config,
+            ablation,
+            table: TrustTable::new(),
+            policy: DirichletPolicy::new(),
+            rng: Pcg32::seed_from_u64(seed),
+            tree: Tree::new(),
+            cycle: 0,
+            reward: None,
+            current: None,
+            predicted_ego: None,
+        }
+    }
+
+    /// The configuration.
+    #[must_use]
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The trust table.
+    #[must_use]
+    pub fn trust_table(&self) -> &TrustTable<N> {
+        &self.table
+    }
+
+    /// Cycles completed (plans made).
+    #[must_use]
+    pub fn cycle(&self) -> u64 {
+        self.cycle
+    }
+
+    /// Recall: this cycle's answers (`None` for a query that failed) become
+    /// trust and the Dirichlet concentration (SPEC §3–§7).
+    pub fn recall<const T: usize>(
+        &mut self,
+        observation: &Observation<N>,
+        answers: &[Option<Reply<T>>],
+    ) -> Result<TrustReport<N>, PlanError<M::Error>> {
+        if !observation.is_finite() {
+            return Err(PlanError::NonFinite);
+        }
+        let queries = u16::try_from(answers.len()).map_err(|_| PlanError::TooManyAnswers)?;
+        let model = M::from_observation(observation).map_err(PlanError::Model)?;
+        let cfg = &self.config;
+        let ego = observation.ego;
+
+        let mut action_votes = ActionVotes::default();
+        let mut valid_answers = 0u16;
+        for reply in answers.iter().flatten() {
+            if let Ok(a) = reply.action {
+                action_votes.add(a);
+            }
+            if reply.action.is_ok() || !reply.pairs().is_empty() {
+                valid_answers += 1;
+            }
+        }
+
+        let mut fresh: heapless::Vec<FreshTrust, N> = heapless::Vec::new();
+        let mut rows: heapless::Vec<(VehicleObservation, RelationVotes, crate::Relation), N> =
+            heapless::Vec::new();
+        let mut rpa = (0u32, 0u32);
+        for other in &observation.neighbours {
+            let oracle = relation::relation(ego.pose(), other.x, other.y, &cfg.relation)
+                .map_err(|RelationError::NonFinite| PlanError::NonFinite)?;
+            let mut votes = RelationVotes::default();
+            for reply in answers.iter().flatten() {
+                if let Some(r) = reply.relation_of(other.id) {
+                    votes.add(r);
+                    rpa.1 += 1;
+                    if r == oracle {
+                        rpa.0 += 1;
+                    }
+                }
+            }
+            let fresh_llm = if queries == 0 {
+                0.0
+            } else {
+                trust::commonsense_trust(&votes, queries, &cfg.trust).map_err(PlanError::Trust)?
+            };
+            let observed = other.kinematic_state();
+            let mut predicted = self
+                .table
+                .get(other.id)
+                .and_then(|e| e.predicted)
+                .unwrap_or(observed);
+            // SPEC §6.2: the lane term is relation consistency.
+            predicted.lane = if votes.majority() == Some(oracle) {
+                observed.lane
+            } else {
+                observed.lane.wrapping_add(1)
+            };
+            let fresh_kin = trust::kinematic_trust(&predicted, &observed, &cfg.trust)
+                .map_err(PlanError::Trust)?;
+            let entry = FreshTrust {
+                id: other.id,
+                trust: TrustPair {
+                    llm: fresh_llm,
+                    kin: fresh_kin,
+                },
+            };
+            if fresh.push(entry).is_err() || rows.push((*other, votes, oracle)).is_err() {
+                return Err(PlanError::Trust(TrustError::TableFull));
+            }
+        }
+
+        let majority_action = action_votes.majority();
+        let c_kin = match majority_action {
+            Some(a) => action_feasibility(&model, a, &cfg.trust).map_err(PlanError::Trust)?,
+            None => 0.0,
+        };
+
+        // Everything below changes state: all fallible reads are done.
+        let mode = if self.ablation.without_adaptive_update {
+            UpdateMode::FreshOnly
+        } else {
+            UpdateMode::Adaptive
+        };
+        let mut table = self.table.clone();
+        let gamma_t = table
+            .update(&fresh, self.reward.unwrap_or(1.0), mode, &cfg.trust)
+            .map_err(PlanError::Trust)?;
+        let mut neighbours: heapless::Vec<NeighbourTrust, N> = heapless::Vec::new();
+        let mut relation_trust: heapless::Vec<f32, N> = heapless::Vec::new();
+        for ((other, votes, oracle), f) in rows.iter().zip(&fresh) {
+            let pair = table.get(other.id).map(|e| e.trust).unwrap_or(f.trust);
+            let c0i = trust::gate(pair.llm, pair.kin, &cfg.trust).map_err(PlanError::Trust)?;
+            let _ = relation_trust.push(c0i);
+            let _ = neighbours.push(NeighbourTrust {
+                id: other.id,
+                fresh_llm: f.trust.llm,
+                fresh_kin: f.trust.kin,
+                trust: pair,
+                relation_trust: c0i,
+                majority: votes.majority(),
+                oracle: *oracle,
+            });
+        }
+        let no_valid_answer = valid_answers == 0;
+        let c_t = if self.ablation.without_trust {
+            1.0
+        } else if no_valid_answer {
+            0.0
+        } else {
+            trust::scalar_trust(&relation_trust, c_kin, &cfg.trust).map_err(PlanError::Trust)?
+        };
+        let fresh_values: heapless::Vec<f32, N> = fresh.iter().map(|f| f.trust.llm).collect();
+        let alpha = if queries == 0 {
+            self.policy
+                .alpha()
+                .unwrap_or([cfg.policy.eps; Action::COUNT])
+        } else {
+            let prior = policy::action_prior(&action_votes, queries, &cfg.policy)
+                .map_err(PlanError::Policy)?;
+            let target =
+                policy::dirichlet_target(&prior, c_t, &cfg.policy).map_err(PlanError::Policy)?;
+            let mut next = self.policy;
+            let alpha = next
+                .update(&target, !self.ablation.without_adaptive_update, &cfg.policy)
+                .map_err(PlanError::Policy)?;
+            self.policy = next;
+            alpha
+        };
+        self.table = table;
+        self.current = Some(Cycle {
+            model,
+            sequence: observation.sequence,
+            c_t,
+            no_valid_answer,
+        });
+        Ok(TrustReport {
+            cycle: self.cycle,
+            queries,
+            valid_answers,
+            action_votes: action_votes.counts,
+            majority_action,
+            c_llm: trust::mean_trust(&fresh_values),
+            c_kin,
+            c_t,
+            gamma_t,
+            alpha,
+            rpa,
+            neighbours,
+        })
+    }
+
+    /// Plan: draws `π` (SPEC §7) and searches (SPEC §8). `deadline_missed`
+    /// is the caller's word that the LLM did not answer in time.
+    pub fn plan(&mut self, deadline_missed: bool) -> Result<Plan, PlanError<M::Error>> {
+        let Some(current) = self.current.as_ref() else {
+            return Err(PlanError::NoRecall);
+        };
+        let cfg = &self.config;
+        let degraded = if current.no_valid_answer && !self.ablation.without_trust {
+            Some(Degradation::NoValidAnswer)
+        } else if deadline_missed {
+            Some(Degradation::DeadlineMissed)
+        } else if current.c_t < cfg.search.trust_floor {
+            Some(Degradation::LowTrust)
+        } else {
+            None
+        };
+        let rule = if degraded.is_some() || self.ablation.without_dirichlet {
+            SelectionRule::Ucb1
+        } else {
+            SelectionRule::TrustPuct
+        };
+        let prior = self.policy.draw(&mut self.rng, &cfg.policy);
+        let guidance = Guidance {
+            rule,
+            prior,
+            trust: current.c_t,
+        };
+        let report = self
+            .tree
+            .search(&current.model, &guidance, &cfg.search, &mut self.rng)
+            .map_err(PlanError::Search)?;
+
+        let mut next = current.model.clone();
+        next.step(report.choice);
+        for entry_id in self
+            .table
+            .iter()
+            .map(|e| e.id)
+            .collect::<heapless::Vec<VehicleId, N>>()
+        {
+            if let Some(state) = next.vehicle_state(entry_id) {
+                self.table.set_prediction(entry_id, state);
+            }
+        }
+        self.predicted_ego = Some(next.ego_state());
+        let plan = Plan {
+            cycle: self.cycle,
+            observation: current.sequence,
+            action: report.choice,
+            c_t: current.c_t,
+            rule,
+            degraded,
+            prior,
+            root: report.root,
+            predicted: report.predicted,
+            refused_expansions: report.refused_expansions,
+            simulations: report.simulations,
+        };
+        self.current = None;
+        self.cycle += 1;
+        Ok(plan)
+    }
+
+    /// Update: the reward of the executed step (in `[0, 1]`) steers the next
+    /// cycle's decay (SPEC §6.3); the next observation checks the ego's
+    /// predicted step.
+    pub fn update(
+        &mut self,
+        next: &Observation<N>,
+        reward: f32,
+    ) -> Result<UpdateReport, PlanError<M::Error>> {
+        if !reward.is_finite() || !next.is_finite() {
+            return Err(PlanError::NonFinite);
+        }
+        let reward = crate::math::clamp01(reward);
+        let ego_consistency = match self.predicted_ego.take() {
+            Some(p) => Some(
+                trust::kinematic_trust(&p, &next.ego.kinematic_state(), &self.config.trust)
+                    .map_err(PlanError::Trust)?,
+            ),
+            None => None,
+        };
+        self.reward = Some(reward);
+        Ok(UpdateReport {
+            reward,
+            ego_consistency,
+        })
+    }
+}
+
+/// Feasibility `c_kin` of `action` (SPEC §6.5): the ego alone on the road
+/// (with the intended lane) against the ego among the observed traffic.
+pub fn action_feasibility<M: PlanningModel>(
+    model: &M,
+    action: Action,
+    config: &trust::TrustConfig,
+) -> Result<f32, TrustError> {
+    let mut alone = model.without_traffic();
+    let start_lane = alone.ego_state().lane;
+    alone.step(action);
+    let mut predicted = alone.ego_state();
+    predicted.lane = match action {
+        Action::LaneLeft => start_lane - 1,
+        Action::LaneRight => start_lane + 1,
+        _ => predicted.lane,
+    };
+    let mut real = model.clone();
+    real.step(action);
+    trust::kinematic_trust(&predicted, &real.ego_state(), config)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mcts::Transition;
+    use crate::observation::{RoadObservation, Scenario};
+    use crate::parse::{ParseConfig, parse_reply};
+    use crate::relation::Pose;
+
+    /// A toy world: constant-speed vehicles on a 3-lane road; a lane change
+    /// is instant; sharing a lane within 5 m is a crash.
+    #[derive(Clone, Debug)]
+    struct Corridor {
+        ego: VehicleObservation,
+        others: heapless::Vec<VehicleObservation, 8>,
+        lanes: i32,
+    }
+
+    impl WorldModel for Corridor {
+        fn step(&mut self, action: Action) -> Transition {
+            match action {
+                Action::LaneLeft if self.ego.lane > 0 => self.ego.lane -= 1,
+                Action::LaneRight if self.ego.lane + 1 < self.lanes => self.ego.lane += 1,
+                Action::Faster => self.ego.speed += 5.0,
+                Action::Slower => self.ego.speed -= 5.0,
+                _ => {}
+            }
+            self.ego.y = 4.0 * self.ego.lane as f32;
+            self.ego.x += self.ego.speed;
+            for o in self.others.iter_mut() {
+                o.x += o.speed;
+            }
+            let crash = self
+                .others
+                .iter()
+                .any(|o| o.lane == self.ego.lane && (o.x - self.ego.x).abs() < 5.0);
+            Transition {
+                reward: if crash { 0.0 } else { self.ego.speed / 40.0 },
+                terminal: crash,
+            }
+        }
+
+        fn ego_pose(&self) -> Pose {
+            self.ego.pose()
+        }
+    }
+
+    impl PlanningModel for Corridor {
+        type Error = ();
+        fn from_observation<const K: usize>(o: &Observation<K>) -> Result<Self, ()> {
+            let others = o.neighbours.iter().copied().take(8).collect();
+            Ok(Corridor {
+                ego: o.ego,
+                others,
+                lanes: i32::from(o.road.lanes),
+            })
+        }
+        fn without_traffic(&self) -> Self {
+            Corridor {
+                others: heapless::Vec::new(),
+                ..self.clone()
+            }
+        }
+        fn ego_state(&self) -> KinematicState {
+            self.ego.kinematic_state()
+        }
+        fn vehicle_state(&self, id: VehicleId) -> Option<KinematicState> {
+            self.others
+                .iter()
+                .find(|o| o.id == id)
+                .map(VehicleObservation::kinematic_state)
+        }
+    }
+
+    fn scene() -> Observation<8> {
+        let v = |id, x, lane: i32, speed| VehicleObservation {
+            id,
+            x,
+            y: 4.0 * lane as f32,
+            speed,
+            lane,
+            target_lane: lane,
+            target_speed: speed,
+            ..Default::default()
+        };
+        let mut neighbours = heapless::Vec::new();
+        neighbours.push(v(992, 30.0, 2, 15.0)).unwrap();
+        neighbours.push(v(712, 20.0, 1, 15.0)).unwrap();
+        Observation {
+            road: RoadObservation {
+                scenario: Scenario::Highway,
+                lanes: 3,
+                speed_limit: 30.0,
+                length: 1000.0,
+            },
+            ego: v(659, 0.0, 1, 20.0),
+            neighbours,
+            ..Default::default()
+        }
+    }
+
+    fn replies(text: &str, m: usize) -> Vec<Option<Reply>> {
+        let r = parse_reply(text.as_bytes(), 659, &[992, 712], &ParseConfig::default()).unwrap();
+        vec![Some(r); m]
+    }
+
+    const GOOD: &str = "Action: Turn-Left\nRelation: [(659, 992, RightAhead), (659, 712, Ahead)]";
+
+    type Toy = Planner<Corridor, 8, 256>;
+
+    #[test]
+    fn consistent_answers_are_trusted_and_steer_the_search() {
+        let mut planner = Toy::new(Config::default(), Ablation::default(), 1);
+        let report = planner.recall(&scene(), &replies(GOOD, 5)).unwrap();
+        assert_eq!(report.majority_action, Some(Action::LaneLeft));
+        assert_eq!(report.rpa, (10, 10));
+        assert!(report.c_llm > 0.99 && report.c_t > 0.5, "{report:?}");
+        let plan = planner.plan(false).unwrap();
+        assert_eq!(plan.degraded, None);
+        assert_eq!(plan.rule, SelectionRule::TrustPuct);
+        assert_eq!(plan.root.iter().map(|r| r.visits).sum::<u32>(), 50);
+        assert!(
+            planner
+                .update(&scene(), 1.0)
+                .unwrap()
+                .ego_consistency
+                .is_some()
+        );
+    }
+
+    #[test]
+    fn garbage_degrades_to_ucb1_and_still_plans() {
+        let mut planner = Toy::new(Config::default(), Ablation::default(), 1);
+        let report = planner.recall(&scene(), &vec![None::<Reply>; 5]).unwrap();
+        assert_eq!(report.c_t, 0.0);
+        let plan = planner.plan(false).unwrap();
+        assert_eq!(plan.degraded, Some(Degradation::NoValidAnswer));
+        assert_eq!(plan.rule, SelectionRule::Ucb1);
+        planner.recall(&scene(), &replies(GOOD, 5)).unwrap();
+        assert_eq!(
+            planner.plan(true).unwrap().degraded,
+            Some(Degradation::DeadlineMissed)
+        );
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_plan_bit_for_bit() {
+        let run = || {
+            let mut planner = Toy::new(Config::default(), Ablation::default(), 42);
+            let mut plans = Vec::new();
+            for _ in 0..3 {
+                planner.recall(&scene(), &replies(GOOD, 5)).unwrap();
+                plans.push(planner.plan(false).unwrap());
+                planner.update(&scene(), 0.7).unwrap();
+            }
+            plans
+        };
+        let (a, b) = (run(), run());
+        assert_eq!(a, b);
+        let bits = |p: &Plan| p.prior.map(f32::to_bits);
+        assert_eq!(
+            a.iter().map(bits).collect::<Vec<_>>(),
+            b.iter().map(bits).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn bad_input_changes_nothing() {
+        let mut planner = Toy::new(Config::default(), Ablation::default(), 1);
+        assert_eq!(planner.plan(false).err(), Some(PlanError::NoRecall));
+        let mut bad = scene();
+        bad.neighbours[0].speed = f32::NAN;
+        assert_eq!(
+            planner.recall(&bad, &replies(GOOD, 5)).err(),
+            Some(PlanError::NonFinite)
+        );
+        assert!(planner.trust_table().is_empty());
+        assert_eq!(
+            planner.update(&scene(), f32::INFINITY).err(),
+            Some(PlanError::NonFinite)
+        );
+    }
+
+    #[test]
+    fn ablations_switch_what_they_name() {
+        let ablation = Ablation {
+            without_trust: true,
+            without_dirichlet: true,
+            without_adaptive_update: true,
+        };
+        let mut planner = Toy::new(Config::default(), ablation, 1);
+        let report = planner.recall(&scene(), &replies(GOOD, 5)).unwrap();
+        assert_eq!(report.c_t, 1.0);
+        assert_eq!(planner.plan(false).unwrap().rule, SelectionRule::Ucb1);
+    }
+
+    #[test]
+    fn a_plan_crosses_the_wire_within_its_bound() {
+        let mut planner = Toy::new(Config::default(), Ablation::default(), 1);
+        planner.recall(&scene(), &replies(GOOD, 5)).unwrap();
+        let plan = planner.plan(false).unwrap();
+        let mut buffer = [0u8; Plan::POSTCARD_MAX_SIZE];
+        let used = postcard::to_slice(&plan, &mut buffer).unwrap().len();
+        assert_eq!(postcard::from_bytes::<Plan>(&buffer[..used]).unwrap(), plan);
+    }
+}
