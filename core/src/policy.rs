@@ -57,34 +57,7 @@ impl Default for PolicyConfig {
     }
 }
 
-/// How many of a cycle's answers recommended each action.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ActionVotes {
-    /// Count per action, in SPEC §1 index order.
-    pub counts: [u16; Action::COUNT],
-}
-
-impl ActionVotes {
-    /// Counts one recommendation.
-    pub fn add(&mut self, action: Action) {
-        if let Some(c) = self.counts.get_mut(action.index()) {
-            *c = c.saturating_add(1);
-        }
-    }
-
-    /// Number of votes counted.
-    #[must_use]
-    pub fn total(&self) -> u32 {
-        self.counts.iter().map(|&c| u32::from(c)).sum()
-    }
-
-    /// The most recommended action, ties to the lower index; `None` without
-    /// any vote.
-    #[must_use]
-    pub fn majority(&self) -> Option<Action> {
-        crate::trust::majority_index(&self.counts).and_then(Action::from_index)
-    }
-}
+pub use crate::vocab::ActionVotes;
 
 /// The action prior `f(a) = count(a) / M + eps` (SPEC §7).
 pub fn action_prior(

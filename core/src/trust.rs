@@ -2,7 +2,7 @@
 //! (SPEC §4), the gate (SPEC §5), and the per-neighbour trust table with its
 //! update and the scalar `C_t` (SPEC §6).
 
-use crate::{Relation, VehicleId, math};
+use crate::{VehicleId, math};
 use core::fmt;
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
@@ -109,45 +109,7 @@ fn all_finite(values: &[f32]) -> Result<(), TrustError> {
     }
 }
 
-/// How many of a cycle's `M` answers gave each relation for one vehicle.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct RelationVotes {
-    /// Count per relation, in SPEC §1 index order.
-    pub counts: [u16; Relation::COUNT],
-}
-
-impl RelationVotes {
-    /// Counts one answer.
-    pub fn add(&mut self, relation: Relation) {
-        if let Some(c) = self.counts.get_mut(relation.index()) {
-            *c = c.saturating_add(1);
-        }
-    }
-
-    /// Number of valid answers counted.
-    #[must_use]
-    pub fn total(&self) -> u32 {
-        self.counts.iter().map(|&c| u32::from(c)).sum()
-    }
-
-    /// The most frequent relation, ties to the lower index (SPEC §6); `None`
-    /// without any answer.
-    #[must_use]
-    pub fn majority(&self) -> Option<Relation> {
-        majority_index(&self.counts).and_then(Relation::from_index)
-    }
-}
-
-/// Index of the largest non-zero count, ties to the lower index.
-pub(crate) fn majority_index(counts: &[u16]) -> Option<usize> {
-    let mut best: Option<(usize, u16)> = None;
-    for (i, &c) in counts.iter().enumerate() {
-        if c > 0 && best.is_none_or(|(_, b)| c > b) {
-            best = Some((i, c));
-        }
-    }
-    best.map(|(i, _)| i)
-}
+pub use crate::vocab::RelationVotes;
 
 /// Commonsense trust `c_i` of one vehicle from its votes over `m` queries
 /// (SPEC §3): `clamp01(max_k p_k - alpha_llm * H)`, 0 without any vote.
@@ -517,6 +479,7 @@ pub fn scalar_trust(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Relation;
 
     fn votes(list: &[Relation]) -> RelationVotes {
         let mut v = RelationVotes::default();

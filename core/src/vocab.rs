@@ -2,6 +2,7 @@
 //! (SPEC §1), with their indices, names and the spellings the parser accepts.
 
 use core::fmt;
+use core::marker::PhantomData;
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
@@ -222,6 +223,95 @@ impl Relation {
 impl fmt::Display for Relation {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
+    }
+}
+
+/// A closed vocabulary whose words have indices (SPEC §1).
+pub trait Vocabulary: Copy + Eq {
+    /// Number of words.
+    const COUNT: usize;
+    /// The word's index.
+    fn index(self) -> usize;
+    /// The word at `index`.
+    fn from_index(index: usize) -> Option<Self>;
+}
+
+impl Vocabulary for Action {
+    const COUNT: usize = Action::COUNT;
+    fn index(self) -> usize {
+        Action::index(self)
+    }
+    fn from_index(index: usize) -> Option<Self> {
+        Action::from_index(index)
+    }
+}
+
+impl Vocabulary for Relation {
+    const COUNT: usize = Relation::COUNT;
+    fn index(self) -> usize {
+        Relation::index(self)
+    }
+    fn from_index(index: usize) -> Option<Self> {
+        Relation::from_index(index)
+    }
+}
+
+/// How many answers gave each word of a vocabulary of `K` words.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Votes<T, const K: usize> {
+    /// Count per word, in index order.
+    pub counts: [u16; K],
+    of: PhantomData<T>,
+}
+
+/// Votes over the relations (SPEC §3).
+pub type RelationVotes = Votes<Relation, { Relation::COUNT }>;
+/// Votes over the actions (SPEC §7).
+pub type ActionVotes = Votes<Action, { Action::COUNT }>;
+
+impl<T, const K: usize> Default for Votes<T, K> {
+    fn default() -> Self {
+        Votes {
+            counts: [0; K],
+            of: PhantomData,
+        }
+    }
+}
+
+impl<T: Vocabulary, const K: usize> Votes<T, K> {
+    /// Votes with these counts.
+    #[must_use]
+    pub fn from_counts(counts: [u16; K]) -> Self {
+        Votes {
+            counts,
+            of: PhantomData,
+        }
+    }
+
+    /// Counts one answer.
+    pub fn add(&mut self, word: T) {
+        if let Some(c) = self.counts.get_mut(word.index()) {
+            *c = c.saturating_add(1);
+        }
+    }
+
+    /// Number of answers counted.
+    #[must_use]
+    pub fn total(&self) -> u32 {
+        self.counts.iter().map(|&c| u32::from(c)).sum()
+    }
+
+    /// The most frequent word, ties to the lower index (SPEC §6); `None`
+    /// without any answer.
+    #[must_use]
+    pub fn majority(&self) -> Option<T> {
+        let mut best: Option<(usize, u16)> = None;
+        for (i, &c) in self.counts.iter().enumerate() {
+            if c > 0 && best.is_none_or(|(_, b)| c > b) {
+                best = Some((i, c));
+            }
+        }
+        best.and_then(|(i, _)| T::from_index(i))
     }
 }
 

@@ -40,7 +40,7 @@ fn state(v: impl Strategy<Value = f32> + Clone) -> impl Strategy<Value = Kinemat
 proptest! {
     #[test]
     fn commonsense_trust_is_a_unit_value(counts in prop::array::uniform8(0u16..6), extra in 0u16..6, alpha in finite()) {
-        let votes = RelationVotes { counts };
+        let votes = RelationVotes::from_counts(counts);
         let m = counts.iter().sum::<u16>() + extra;
         let config = TrustConfig { alpha_llm: alpha, ..TrustConfig::default() };
         match trust::commonsense_trust(&votes, m, &config) {
