@@ -28,6 +28,7 @@ pub mod planner;
 pub mod policy;
 pub mod relation;
 pub mod rng;
+pub mod sim;
 pub mod trust;
 pub mod vocab;
 

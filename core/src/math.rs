@@ -97,15 +97,18 @@ pub fn clamp01(x: f32) -> f32 {
     x.clamp(0.0, 1.0)
 }
 
-/// Wraps an angle to `(-π, π]`.
+/// Wraps an angle to `[-π, π)` (highway-env's `utils.wrap_to_pi`). Angles
+/// already in range come back untouched, so `f32` adds no rounding to them.
 #[inline]
 #[must_use]
 pub fn wrap_to_pi(x: f32) -> f32 {
     use core::f32::consts::PI;
+    if (-PI..PI).contains(&x) {
+        return x;
+    }
     let two_pi = 2.0 * PI;
     let y = x + PI;
-    let wrapped = y - two_pi * floor(y / two_pi);
-    wrapped - PI
+    y - two_pi * floor(y / two_pi) - PI
 }
 
 #[cfg(test)]

@@ -5,7 +5,9 @@
 //!
 //! - [`conform`]: runs the language-neutral conformance fixtures
 //!   (`SPEC §10`, `docs/fixtures.md`) against the core.
+//! - [`prompt`]: the paper's commonsense graph prompt.
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
 pub mod conform;
+pub mod prompt;

@@ -15,7 +15,7 @@ use std::path::Path;
 type Runner = fn(&Fields<'_>, &Fields<'_>, &mut Checker<'_>) -> Read<()>;
 
 /// The kinds this runner knows.
-const KINDS: [(&str, Runner); 9] = [
+const KINDS: [(&str, Runner); 10] = [
     ("relation", relation_kind),
     ("commonsense_trust", commonsense_kind),
     ("kinematic_trust", kinematic_kind),
@@ -25,6 +25,7 @@ const KINDS: [(&str, Runner); 9] = [
     ("puct", puct_kind),
     ("metrics", metrics_kind),
     ("parse", parse_kind),
+    ("sim_trace", sim_trace_kind),
 ];
 
 /// Runs one fixture; an empty list means it passed.
@@ -420,6 +421,15 @@ fn metrics_kind(input: &Fields<'_>, params: &Fields<'_>, check: &mut Checker<'_>
         }),
     );
     Ok(())
+}
+
+fn sim_trace_kind(input: &Fields<'_>, params: &Fields<'_>, check: &mut Checker<'_>) -> Read<()> {
+    let input = input
+        .map
+        .map(|m| Value::Object(m.clone()))
+        .unwrap_or(Value::Null);
+    let params = params.map.map(|m| Value::Object(m.clone()));
+    super::sim_trace::run(&input, params.as_ref(), check)
 }
 
 fn vehicle_id(field: &str, v: &Value) -> Read<VehicleId> {

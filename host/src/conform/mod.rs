@@ -7,6 +7,7 @@
 
 mod check;
 mod kinds;
+mod sim_trace;
 
 use serde_json::Value;
 use std::fmt;

@@ -1,0 +1,252 @@
+//! Low-level control of a vehicle that follows a lane at a target speed
+//! (highway-env `vehicle/controller.py`: `ControlledVehicle`, and the
+//! ego's discrete meta-actions of `MDPVehicle`).
+
+use super::kinematics::{Control, Driver, LENGTH, Vehicle};
+use super::lane::Lane;
+use super::road::RoadNetwork;
+use super::{SimError, not_zero};
+use crate::Action;
+use crate::math::wrap_to_pi;
+use crate::math::{asin, atan, floor, sqrt};
+use core::f32::consts::{FRAC_PI_3, FRAC_PI_4};
+use serde::{Deserialize, Serialize};
+
+/// `TAU_ACC` (s).
+pub const TAU_ACC: f32 = 0.6;
+/// `TAU_HEADING` (s).
+pub const TAU_HEADING: f32 = 0.2;
+/// `TAU_LATERAL` (s).
+pub const TAU_LATERAL: f32 = 0.6;
+/// `TAU_PURSUIT = 0.5 * TAU_HEADING` (s): look-ahead of the lane heading.
+pub const TAU_PURSUIT: f32 = 0.5 * TAU_HEADING;
+/// `KP_A = 1 / TAU_ACC` (1/s).
+pub const KP_A: f32 = 1.0 / TAU_ACC;
+/// `KP_HEADING = 1 / TAU_HEADING` (1/s).
+pub const KP_HEADING: f32 = 1.0 / TAU_HEADING;
+/// `KP_LATERAL = 1 / TAU_LATERAL` (1/s).
+pub const KP_LATERAL: f32 = 1.0 / TAU_LATERAL;
+/// `MAX_STEERING_ANGLE = π/3` (rad).
+pub const MAX_STEERING_ANGLE: f32 = FRAC_PI_3;
+
+/// Most entries in a list of target speeds.
+pub const MAX_TARGET_SPEEDS: usize = 8;
+
+/// The ego's allowed target speeds (m/s), increasing and uniformly spaced
+/// (`MDPVehicle.target_speeds`; highway-v0 `[20, 25, 30]`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetSpeeds {
+    values: [f32; MAX_TARGET_SPEEDS],
+    len: u8,
+}
+
+impl TargetSpeeds {
+    /// `DEFAULT_TARGET_SPEEDS = linspace(20, 30, 3)`.
+    pub const HIGHWAY: Self = Self {
+        values: [20.0, 25.0, 30.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        len: 3,
+    };
+
+    /// A list of at least two finite, increasing speeds.
+    pub fn new(values: &[f32]) -> Result<Self, SimError> {
+        if values.len() < 2 || values.len() > MAX_TARGET_SPEEDS {
+            return Err(SimError::InvalidParameter);
+        }
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(SimError::NonFinite);
+        }
+        if values.windows(2).any(|w| matches!(w, [a, b] if b <= a)) {
+            return Err(SimError::InvalidParameter);
+        }
+        let mut out = [0.0; MAX_TARGET_SPEEDS];
+        out.iter_mut().zip(values).for_each(|(o, v)| *o = *v);
+        Ok(Self {
+            values: out,
+            len: u8::try_from(values.len()).map_err(|_| SimError::InvalidParameter)?,
+        })
+    }
+
+    /// The speeds, in order.
+    #[must_use]
+    pub fn as_slice(&self) -> &[f32] {
+        self.values.get(..usize::from(self.len)).unwrap_or(&[])
+    }
+
+    /// Number of speeds.
+    #[must_use]
+    pub fn len(&self) -> u8 {
+        self.len
+    }
+
+    /// Never true for a constructed list; for clippy's `len` convention.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// `index_to_speed` (m/s); out-of-range ranks clip to the ends.
+    #[must_use]
+    pub fn speed(&self, index: u8) -> f32 {
+        let last = self.len.saturating_sub(1);
+        self.values
+            .get(usize::from(index.min(last)))
+            .copied()
+            .unwrap_or(0.0)
+    }
+
+    /// `speed_to_index`: the rank closest to `speed`, assuming uniform
+    /// spacing, `np.round` (halves to even) then clipped.
+    #[must_use]
+    pub fn index_of(&self, speed: f32) -> u8 {
+        let last = self.len.saturating_sub(1);
+        let x = (speed - self.speed(0)) / (self.speed(last) - self.speed(0));
+        let r = round_half_even(x * f32::from(last));
+        if r.is_nan() || r <= 0.0 {
+            0
+        } else if r >= f32::from(last) {
+            last
+        } else {
+            // `r` is an integer in (0, last) here.
+            (0..last).find(|k| f32::from(*k) >= r).unwrap_or(last)
+        }
+    }
+}
+
+/// `np.round`: nearest integer, halves to even.
+#[must_use]
+pub fn round_half_even(x: f32) -> f32 {
+    let f = floor(x);
+    let diff = x - f;
+    let odd = f - 2.0 * floor(f / 2.0) != 0.0;
+    if diff > 0.5 || (diff == 0.5 && odd) {
+        f + 1.0
+    } else {
+        f
+    }
+}
+
+/// `ControlledVehicle.steering_control`: a lateral P-controller on the
+/// offset from `target`'s centre line yields a heading reference (plus the
+/// lane heading `TAU_PURSUIT` ahead), a heading P-controller a yaw rate,
+/// converted to a front-wheel angle through the bicycle model (rad,
+/// clipped to `±MAX_STEERING_ANGLE`).
+#[must_use]
+pub fn steering_control(v: &Vehicle, target: &Lane) -> f32 {
+    let (s, r) = target.local_coordinates(v.point());
+    let s_next = s + v.speed * TAU_PURSUIT;
+    let future_heading = target.heading_at(s_next);
+    let lateral_speed_command = -KP_LATERAL * r;
+    let speed = not_zero(v.speed);
+    let heading_command = asin((lateral_speed_command / speed).clamp(-1.0, 1.0));
+    let heading_ref = future_heading + heading_command.clamp(-FRAC_PI_4, FRAC_PI_4);
+    let heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - v.heading);
+    // slip = asin(u), steering = atan(2 tan(slip)), with tan(asin(u)) =
+    // u / sqrt(1 - u²). Besides saving two calls, this keeps the sign at
+    // saturation: in f32, asin(1) rounds *above* π/2, where tan is hugely
+    // negative, whereas highway-env's f64 asin(1) lies below π/2.
+    let u = (LENGTH / 2.0 / speed * heading_rate_command).clamp(-1.0, 1.0);
+    let steering = atan(2.0 * u / sqrt(1.0 - u * u));
+    steering.clamp(-MAX_STEERING_ANGLE, MAX_STEERING_ANGLE)
+}
+
+/// `ControlledVehicle.speed_control`: `KP_A * (target_speed - speed)` (m/s²).
+#[inline]
+#[must_use]
+pub fn speed_control(v: &Vehicle, target_speed: f32) -> f32 {
+    KP_A * (target_speed - v.speed)
+}
+
+/// `ControlledVehicle.follow_road`: past the end of the target lane, the
+/// target becomes the next lane (along the route, if any).
+pub fn follow_road<const L: usize>(v: &mut Vehicle, net: &RoadNetwork<L>) {
+    if net
+        .lane(v.target_lane)
+        .is_some_and(|l| l.after_end(v.point()))
+    {
+        let at = v.point();
+        v.target_lane = net.next_lane(v.target_lane, &mut v.route, at);
+    }
+}
+
+/// `ControlledVehicle.act()` without a meta-action: follow the road, then
+/// the steering and speed commands for the current targets.
+pub fn controlled_act<const L: usize>(v: &mut Vehicle, net: &RoadNetwork<L>) {
+    follow_road(v, net);
+    let steering = net
+        .lane(v.target_lane)
+        .map_or(0.0, |l| steering_control(v, l));
+    v.action = Control {
+        steering: steering.clamp(-MAX_STEERING_ANGLE, MAX_STEERING_ANGLE),
+        acceleration: speed_control(v, v.target_speed),
+    };
+}
+
+/// `MDPVehicle.act(action)` up to, not including, the low-level control
+/// that `Road.act` recomputes on the same frame: `follow_road`, then a
+/// speed action moves the target speed to the rank next to the *current
+/// speed's* rank; a lane action moves the target lane by one rank on the
+/// target lane's road, clipped to the road, when that lane is reachable.
+pub fn apply_meta_action<const L: usize>(
+    v: &mut Vehicle,
+    action: Action,
+    speeds: &TargetSpeeds,
+    net: &RoadNetwork<L>,
+) {
+    // Every meta-action goes through `ControlledVehicle.act`, which follows
+    // the road first; `Road.act` then follows it again on the same frame.
+    follow_road(v, net);
+    let step = match action {
+        Action::Faster => 1i16,
+        Action::Slower => -1,
+        Action::LaneLeft | Action::LaneRight => {
+            let Some(ti) = net.index(v.target_lane) else {
+                return;
+            };
+            let n = i16::from(net.lanes_on_road(ti.from, ti.to));
+            let delta = if action == Action::LaneRight { 1 } else { -1 };
+            let id = (i16::from(ti.id) + delta).clamp(0, (n - 1).max(0));
+            let Ok(id) = u8::try_from(id) else { return };
+            if let Some(lid) = net.id_on_road(ti.from, ti.to, id)
+                && net
+                    .lane(lid)
+                    .is_some_and(|l| l.is_reachable_from(v.point()))
+            {
+                v.target_lane = lid;
+            }
+            return;
+        }
+        Action::Idle => return,
+    };
+    let index = i16::from(speeds.index_of(v.speed)) + step;
+    let index = index.clamp(0, i16::from(speeds.len().saturating_sub(1)));
+    let index = u8::try_from(index).unwrap_or(0);
+    if let Driver::Mdp(m) = &mut v.driver {
+        m.speed_index = index;
+    }
+    v.target_speed = speeds.speed(index);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rounding_is_numpy_like() {
+        assert_eq!(round_half_even(0.5), 0.0);
+        assert_eq!(round_half_even(1.5), 2.0);
+        assert_eq!(round_half_even(2.5), 2.0);
+        assert_eq!(round_half_even(-0.5), 0.0);
+        assert_eq!(round_half_even(0.51), 1.0);
+    }
+
+    #[test]
+    fn speed_index() {
+        let s = TargetSpeeds::HIGHWAY;
+        assert_eq!(s.index_of(25.0), 1);
+        assert_eq!(s.index_of(22.5), 0);
+        assert_eq!(s.index_of(27.5), 2);
+        assert_eq!(s.index_of(27.4), 1);
+        assert_eq!(s.index_of(-3.0), 0);
+        assert_eq!(s.index_of(99.0), 2);
+    }
+}

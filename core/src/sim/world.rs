@@ -1,0 +1,693 @@
+//! The simulated world and its clock (highway-env `Road.act`, `Road.step`,
+//! `AbstractEnv.step`/`_simulate`).
+//!
+//! One policy step is `simulation_frequency / policy_frequency` frames
+//! (15 by default). The ego's meta-action is applied on the first frame
+//! only; every frame then runs, in this order: every vehicle decides
+//! (`Road.act`, in list order, each seeing the decisions already taken
+//! this frame), every vehicle moves (`Vehicle.step`), then every pair
+//! `(i, j > i)` and every vehicle–object pair is tested for collision
+//! (`Road.step`).
+
+use super::behavior::{IdmParams, Scene};
+use super::collision::{Body, diagonal, is_colliding};
+use super::controller::{TargetSpeeds, apply_meta_action, controlled_act};
+use super::kinematics::{
+    Driver, IdmState, LENGTH, MdpState, OBSTACLE_SIZE, Obstacle, Vehicle, WIDTH,
+};
+use super::regulation::Regulation;
+use super::reward::{self, Rules};
+use super::road::{LaneIndex, LaneOccupancy, RoadNetwork, Route};
+use super::{SimError, Vec2};
+use serde::{Deserialize, Serialize};
+
+use crate::Action;
+
+/// Most static objects a world holds.
+pub const MAX_OBJECTS: usize = 4;
+
+/// How the world is simulated (the `AbstractEnv` config keys it uses).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimConfig {
+    /// Frames per second (Hz) (`simulation_frequency`, 15).
+    pub simulation_frequency: u16,
+    /// Decisions per second (Hz) (`policy_frequency`, 1).
+    pub policy_frequency: u16,
+    /// The ego's target speeds (`DiscreteMetaAction.target_speeds`).
+    pub target_speeds: TargetSpeeds,
+    /// IDM and MOBIL constants of the other vehicles.
+    pub idm: IdmParams,
+    /// `neighbour_vehicles_connected_lanes` (false on highway-v0).
+    pub neighbour_vehicles_connected_lanes: bool,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            simulation_frequency: 15,
+            policy_frequency: 1,
+            target_speeds: TargetSpeeds::HIGHWAY,
+            idm: IdmParams::HIGHWAY,
+            neighbour_vehicles_connected_lanes: false,
+        }
+    }
+}
+
+impl SimConfig {
+    /// Frames per policy step (`simulation_frequency // policy_frequency`).
+    #[must_use]
+    pub fn frames_per_step(&self) -> u16 {
+        self.simulation_frequency
+            .checked_div(self.policy_frequency)
+            .unwrap_or(0)
+    }
+}
+
+/// A vehicle to place in a world, in highway-env's terms (SPEC §10
+/// `sim_trace` input).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VehicleInit {
+    /// Caller's identifier.
+    pub id: u32,
+    /// Centre (m).
+    pub position: Vec2,
+    /// Heading (rad).
+    pub heading: f32,
+    /// Speed (m/s).
+    pub speed: f32,
+    /// Current lane (`lane_index`).
+    pub lane: LaneIndex,
+    /// Followed lane (`target_lane_index`).
+    pub target_lane: LaneIndex,
+    /// Tracked speed (m/s) (`target_speed`).
+    pub target_speed: f32,
+    /// Planned route (empty for none).
+    pub route: Route,
+    /// `None` for the ego (`MDPVehicle`), else the IDM state.
+    pub idm: Option<IdmState>,
+    /// Already crashed (states recorded mid-episode).
+    pub crashed: bool,
+    /// Pending collision displacement (m), applied at the next step.
+    pub impact: Option<Vec2>,
+}
+
+/// What one policy step produced.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepOutcome {
+    /// The scenario's reward, normalised and clamped to `[0, 1]`
+    /// (SPEC §8 needs step rewards in `[0, 1]`).
+    pub reward: f32,
+    /// highway-env's own reward value (normalised as the env does, not clamped).
+    pub raw_reward: f32,
+    /// The episode ended (`_is_terminated`): a crash, or the scenario's goal.
+    pub terminated: bool,
+    /// The time limit was reached (`_is_truncated`).
+    pub truncated: bool,
+    /// The ego has crashed.
+    pub crashed: bool,
+    /// The ego is on its lane (`on_road`).
+    pub on_road: bool,
+}
+
+/// The world: road network, up to `N` vehicles (the ego among them), up
+/// to [`MAX_OBJECTS`] obstacles, the clock, and the scenario's reward rules.
+/// Cloning copies only the occupied slots.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct World<const N: usize = 32, const L: usize = 32> {
+    config: SimConfig,
+    road: RoadNetwork<L>,
+    vehicles: heapless::Vec<Vehicle, N>,
+    objects: heapless::Vec<Obstacle, MAX_OBJECTS>,
+    ego: Option<u8>,
+    /// Policy time since the start (s) (`AbstractEnv.time`).
+    time: f32,
+    /// Frames simulated since the start (`AbstractEnv.steps`).
+    frames: u32,
+    rules: Rules,
+    /// Right-of-way rules, on a `RegulatedRoad` (intersection-v0).
+    regulation: Option<Regulation>,
+}
+
+impl<const N: usize, const L: usize> World<N, L> {
+    /// An empty world on `road`. Fails on a zero frequency or a policy
+    /// frequency above the simulation's.
+    pub fn new(config: SimConfig, road: RoadNetwork<L>, rules: Rules) -> Result<Self, SimError> {
+        if config.policy_frequency == 0 || config.frames_per_step() == 0 {
+            return Err(SimError::InvalidParameter);
+        }
+        if !config.idm.acc_max.is_finite() || !config.idm.lane_change_delay.is_finite() {
+            return Err(SimError::NonFinite);
+        }
+        Ok(Self {
+            config,
+            road,
+            vehicles: heapless::Vec::new(),
+            objects: heapless::Vec::new(),
+            ego: None,
+            time: 0.0,
+            frames: 0,
+            rules,
+            regulation: None,
+        })
+    }
+
+    /// Adds a vehicle at the end of the list (`road.vehicles.append`) and
+    /// returns its rank; an ego (`init.idm == None`) becomes *the* ego.
+    pub fn push_vehicle(&mut self, init: VehicleInit) -> Result<usize, SimError> {
+        let lane = self.road.id(init.lane).ok_or(SimError::UnknownLane)?;
+        let target_lane = self
+            .road
+            .id(init.target_lane)
+            .ok_or(SimError::UnknownLane)?;
+        for step in init.route.iter() {
+            let n = self.road.lanes_on_road(step.from, step.to);
+            if n == 0 || step.id.is_some_and(|k| k >= n) {
+                return Err(SimError::UnknownLane);
+            }
+        }
+        let driver = match init.idm {
+            None => Driver::Mdp(MdpState {
+                speed_index: self.config.target_speeds.index_of(init.target_speed),
+            }),
+            Some(s) => Driver::Idm(s),
+        };
+        let v = Vehicle {
+            id: init.id,
+            position: init.position,
+            position_carry: Vec2::default(),
+            heading: init.heading,
+            direction: Vec2::from_angle(init.heading),
+            speed: init.speed,
+            lane,
+            target_lane,
+            target_speed: init.target_speed,
+            route: init.route,
+            action: super::kinematics::Control::default(),
+            crashed: init.crashed,
+            impact: init.impact,
+            driver,
+        };
+        if !v.is_finite() {
+            return Err(SimError::NonFinite);
+        }
+        let rank = self.vehicles.len();
+        if init.idm.is_none() && self.ego.is_some() {
+            return Err(SimError::InvalidParameter);
+        }
+        self.vehicles.push(v).map_err(|_| SimError::CapacityFull)?;
+        if init.idm.is_none() {
+            self.ego = u8::try_from(rank).ok();
+        }
+        Ok(rank)
+    }
+
+    /// Adds a static obstacle (`road.objects.append(Obstacle(...))`).
+    pub fn push_obstacle(&mut self, position: Vec2, heading: f32) -> Result<usize, SimError> {
+        let o = Obstacle::new(position, heading, &self.road)?;
+        let rank = self.objects.len();
+        self.objects.push(o).map_err(|_| SimError::CapacityFull)?;
+        Ok(rank)
+    }
+
+    /// The simulation settings.
+    #[must_use]
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// The road network.
+    #[must_use]
+    pub fn road(&self) -> &RoadNetwork<L> {
+        &self.road
+    }
+
+    /// The vehicles, in `road.vehicles` order.
+    #[must_use]
+    pub fn vehicles(&self) -> &[Vehicle] {
+        &self.vehicles
+    }
+
+    /// The static objects.
+    #[must_use]
+    pub fn objects(&self) -> &[Obstacle] {
+        &self.objects
+    }
+
+    /// The ego vehicle's rank in [`World::vehicles`].
+    #[must_use]
+    pub fn ego_index(&self) -> Option<usize> {
+        self.ego.map(usize::from)
+    }
+
+    /// The ego vehicle.
+    #[must_use]
+    pub fn ego(&self) -> Option<&Vehicle> {
+        self.vehicles.get(self.ego_index()?)
+    }
+
+    /// Policy time since the start (s).
+    #[must_use]
+    pub fn time(&self) -> f32 {
+        self.time
+    }
+
+    /// Frames simulated since the start.
+    #[must_use]
+    pub fn frames(&self) -> u32 {
+        self.frames
+    }
+
+    /// The reward and termination rules.
+    #[must_use]
+    pub fn rules(&self) -> &Rules {
+        &self.rules
+    }
+
+    /// The intersection's right-of-way state, if the road is regulated.
+    #[must_use]
+    pub fn regulation(&self) -> Option<&Regulation> {
+        self.regulation.as_ref()
+    }
+
+    /// Makes the road a `RegulatedRoad` (or a plain one with `None`).
+    pub fn set_regulation(&mut self, regulation: Option<Regulation>) {
+        self.regulation = regulation;
+    }
+
+    /// Removes vehicle `k`, keeping the others' order (`road.vehicles.remove`).
+    /// The ego cannot be removed.
+    pub fn remove_vehicle(&mut self, k: usize) -> Result<Vehicle, SimError> {
+        let ego = self.ego_index();
+        if ego == Some(k) || k >= self.vehicles.len() {
+            return Err(SimError::InvalidParameter);
+        }
+        let v = self.vehicles.remove(k);
+        if let Some(e) = ego
+            && e > k
+        {
+            self.ego = u8::try_from(e - 1).ok();
+        }
+        Ok(v)
+    }
+
+    /// `AbstractEnv.step(action)`: one policy step, then the scenario's
+    /// reward and end conditions for the ego.
+    pub fn step(&mut self, action: Action) -> Result<StepOutcome, SimError> {
+        let ego = self.ego_index().ok_or(SimError::NoEgo)?;
+        self.time += 1.0 / f32::from(self.config.policy_frequency);
+        let frames = self.config.frames_per_step();
+        let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
+        for frame in 0..frames {
+            let meta = if frame == 0 { Some(action) } else { None };
+            self.frame_with(Some(ego), meta, &mut occupancy);
+        }
+        let outcome = reward::evaluate(self, action);
+        if let Rules::Intersection(r) = self.rules {
+            self.clear_leaving(&r);
+        }
+        Ok(outcome)
+    }
+
+    /// `IntersectionEnv._clear_vehicles`: every vehicle but the ego that is
+    /// within 4 lengths of the end of an exit lane (`il* → o*`) leaves.
+    fn clear_leaving(&mut self, r: &super::reward::IntersectionRules) {
+        let ego = self.ego_index();
+        let mut k = 0;
+        while k < self.vehicles.len() {
+            let leaving = self.vehicles.get(k).is_some_and(|v| {
+                let (Some(i), Some(l)) = (self.road.index(v.lane), self.road.lane(v.lane)) else {
+                    return false;
+                };
+                r.is_exit(i) && l.local_coordinates(v.point()).0 >= l.length() - 4.0 * LENGTH
+            });
+            if leaving && ego != Some(k) && self.remove_vehicle(k).is_ok() {
+                continue;
+            }
+            k += 1;
+        }
+    }
+
+    /// One frame without a meta-action and without requiring an ego (the
+    /// pre-simulation of intersection-v0's reset).
+    pub fn idle_frame(&mut self) {
+        let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
+        self.frame_with(None, None, &mut occupancy);
+    }
+
+    /// One frame: the meta-action (first frame only, `DiscreteMetaAction.act`),
+    /// `Road.act()`, then `Road.step(1 / simulation_frequency)`.
+    pub fn frame(&mut self, meta: Option<Action>) -> Result<(), SimError> {
+        let ego = self.ego_index().ok_or(SimError::NoEgo)?;
+        let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
+        self.frame_with(Some(ego), meta, &mut occupancy);
+        Ok(())
+    }
+
+    /// [`World::frame`] with the lane index of the current positions,
+    /// which it leaves indexing the new ones.
+    fn frame_with(
+        &mut self,
+        ego: Option<usize>,
+        meta: Option<Action>,
+        occupancy: &mut LaneOccupancy<L>,
+    ) {
+        let dt64 = 1.0 / f64::from(self.config.simulation_frequency);
+        let dt = 1.0 / f32::from(self.config.simulation_frequency);
+        if let (Some(a), Some(v)) = (meta, ego.and_then(|e| self.vehicles.get_mut(e))) {
+            apply_meta_action(v, a, &self.config.target_speeds, &self.road);
+        }
+        self.act(occupancy);
+        if let Some(r) = &mut self.regulation {
+            r.step(dt64, &self.road, &mut self.vehicles);
+        }
+        for v in &mut self.vehicles {
+            v.integrate(dt, dt64);
+        }
+        occupancy.update(&self.road, &mut self.vehicles, &self.objects);
+        self.collide(dt);
+        self.frames = self.frames.wrapping_add(1);
+    }
+
+    /// `Road.act()`: each vehicle decides in list order.
+    fn act(&mut self, occupancy: &LaneOccupancy<L>) {
+        for k in 0..self.vehicles.len() {
+            let Some(mut me) = self.vehicles.get(k).copied() else {
+                continue;
+            };
+            match me.driver {
+                Driver::Mdp(_) => controlled_act(&mut me, &self.road),
+                Driver::Idm(_) => {
+                    let scene = Scene {
+                        net: &self.road,
+                        vehicles: &self.vehicles,
+                        objects: &self.objects,
+                        params: &self.config.idm,
+                        connected: self.config.neighbour_vehicles_connected_lanes,
+                        occupancy,
+                    };
+                    scene.idm_act(k, &mut me);
+                }
+            }
+            if let Some(slot) = self.vehicles.get_mut(k) {
+                *slot = me;
+            }
+        }
+    }
+
+    /// The collision half of `Road.step`: `handle_collisions` for every
+    /// pair `(i, j > i)`, then every vehicle–object pair of `i`, in that
+    /// order. A predicted contact sets the impacts (half each between
+    /// vehicles, all of it against an object, overwriting earlier ones); an
+    /// actual overlap marks both crashed.
+    ///
+    /// A sweep over the vehicles sorted by `x` first drops the pairs too far
+    /// apart along `x` to pass even the circle pre-check; the rest run in
+    /// highway-env's order, so the outcome is the same as testing all pairs.
+    fn collide(&mut self, dt: f32) {
+        const MAX_CANDIDATES: usize = 128;
+        let n = self.vehicles.len();
+        let vmax = self.vehicles.iter().fold(0.0f32, |m, v| m.max(v.speed));
+        // Pre-check radius for two vehicles: (d_a + d_b)/2 + a.speed dt, plus
+        // slack for the compensated positions' carry.
+        let reach = diagonal(LENGTH, WIDTH) + vmax * dt + 0.01;
+        let mut order = [0u16; N];
+        for (k, o) in order.iter_mut().enumerate().take(n) {
+            *o = u16::try_from(k).unwrap_or(u16::MAX);
+        }
+        let order = order.get_mut(..n).unwrap_or(&mut []);
+        let x = |k: u16| {
+            self.vehicles
+                .get(usize::from(k))
+                .map_or(0.0, |v| v.position.x)
+        };
+        // Insertion sort: vehicles are mostly listed in x order already
+        // (highway-env spawns each ahead of the previous), so this is ~linear.
+        for i in 1..order.len() {
+            let mut j = i;
+            while j > 0 {
+                let (Some(&a), Some(&b)) = (order.get(j - 1), order.get(j)) else {
+                    break;
+                };
+                if x(a) <= x(b) {
+                    break;
+                }
+                order.swap(j - 1, j);
+                j -= 1;
+            }
+        }
+        let mut pairs: heapless::Vec<(u16, u16), MAX_CANDIDATES> = heapless::Vec::new();
+        let mut complete = true;
+        for (p, &a) in order.iter().enumerate() {
+            for &b in order.iter().skip(p + 1) {
+                if x(b) - x(a) > reach {
+                    break;
+                }
+                if pairs.push((a.min(b), a.max(b))).is_err() {
+                    complete = false;
+                }
+            }
+        }
+        if !complete {
+            pairs.clear();
+        }
+        pairs.sort_unstable();
+        let mut next = pairs.iter().peekable();
+        for i in 0..n {
+            let (head, tail) = self.vehicles.split_at_mut(i + 1);
+            let Some(a) = head.last_mut() else { continue };
+            let a_body = vehicle_body(a, Vec2::default());
+            if complete {
+                while let Some(&&(pi, pj)) = next.peek() {
+                    if usize::from(pi) != i {
+                        break;
+                    }
+                    next.next();
+                    if let Some(b) = tail.get_mut(usize::from(pj) - i - 1) {
+                        vehicle_pair(a, &a_body, b, dt);
+                    }
+                }
+            } else {
+                for b in tail.iter_mut() {
+                    vehicle_pair(a, &a_body, b, dt);
+                }
+            }
+            for o in &mut self.objects {
+                let at = (o.position - a.position) + a.position_carry;
+                let ob = Body {
+                    position: at,
+                    direction: o.direction(),
+                    speed: 0.0,
+                    length: OBSTACLE_SIZE,
+                    width: OBSTACLE_SIZE,
+                };
+                let c = is_colliding(&a_body, &ob, dt);
+                if c.will_intersect {
+                    a.impact = Some(c.translation);
+                }
+                if c.intersecting {
+                    a.crashed = true;
+                    o.crashed = true;
+                }
+            }
+        }
+    }
+}
+
+/// A vehicle's rectangle placed at `at`. Tests run in a frame centred on
+/// the first vehicle of the pair, the other placed by its compensated
+/// offset: separating-axis distances then resolve ~1e-6 m, not the
+/// ~3e-5 m of raw coordinates of a few hundred metres.
+fn vehicle_body(v: &Vehicle, at: Vec2) -> Body {
+    Body {
+        position: at,
+        direction: v.direction(),
+        speed: v.speed,
+        length: LENGTH,
+        width: WIDTH,
+    }
+}
+
+/// `a.handle_collisions(b)` for two vehicles.
+fn vehicle_pair(a: &mut Vehicle, a_body: &Body, b: &mut Vehicle, dt: f32) {
+    let c = is_colliding(a_body, &vehicle_body(b, b.offset_from(a)), dt);
+    if c.will_intersect {
+        a.impact = Some(c.translation * 0.5);
+        b.impact = Some(c.translation * -0.5);
+    }
+    if c.intersecting {
+        a.crashed = true;
+        b.crashed = true;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::scenario::{
+        HIGHWAY_NODES, HighwayConfig, highway_world, spawn_highway, spawn_merge, spawn_roundabout,
+    };
+
+    fn rng(seed: u64) -> impl FnMut() -> f32 {
+        let mut s = seed.max(1);
+        move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        }
+    }
+
+    fn init(id: u32, x: f32, lane: u8, speed: f32, idm: bool) -> VehicleInit {
+        let (from, to) = HIGHWAY_NODES;
+        let l = LaneIndex { from, to, id: lane };
+        VehicleInit {
+            id,
+            position: Vec2::new(x, 4.0 * f32::from(lane)),
+            heading: 0.0,
+            speed,
+            lane: l,
+            target_lane: l,
+            target_speed: speed,
+            route: Route::empty(),
+            idm: idm.then_some(IdmState::new(0.5, 4.0)),
+            crashed: false,
+            impact: None,
+        }
+    }
+
+    #[test]
+    fn memory_cost() {
+        // The documented figures: update the docs when these change.
+        assert_eq!(core::mem::size_of::<Vehicle>(), 136);
+        assert_eq!(core::mem::size_of::<World>(), 6928);
+        assert_eq!(core::mem::size_of::<World<16, 8>>(), 3024);
+    }
+
+    #[test]
+    fn typed_errors_not_panics() {
+        let cfg = HighwayConfig {
+            lanes_count: 2,
+            ..HighwayConfig::default()
+        };
+        let mut w: World<2, 4> = highway_world(&cfg, SimConfig::default()).unwrap();
+        assert_eq!(w.step(Action::Idle), Err(SimError::NoEgo));
+        let mut bad = init(0, 10.0, 5, 25.0, false);
+        assert_eq!(w.push_vehicle(bad), Err(SimError::UnknownLane));
+        bad = init(0, f32::NAN, 0, 25.0, false);
+        assert_eq!(w.push_vehicle(bad), Err(SimError::NonFinite));
+        w.push_vehicle(init(0, 10.0, 0, 25.0, false)).unwrap();
+        assert_eq!(
+            w.push_vehicle(init(1, 30.0, 0, 25.0, false)),
+            Err(SimError::InvalidParameter)
+        );
+        w.push_vehicle(init(1, 30.0, 1, 25.0, true)).unwrap();
+        assert_eq!(
+            w.push_vehicle(init(2, 50.0, 1, 25.0, true)),
+            Err(SimError::CapacityFull)
+        );
+        let zero = SimConfig {
+            policy_frequency: 0,
+            ..SimConfig::default()
+        };
+        assert!(highway_world::<2, 4>(&cfg, zero).is_err());
+    }
+
+    #[test]
+    fn rear_end_crash_stops_episode() {
+        let cfg = HighwayConfig {
+            lanes_count: 2,
+            ..HighwayConfig::default()
+        };
+        let mut w: World<4, 4> = highway_world(&cfg, SimConfig::default()).unwrap();
+        w.push_vehicle(init(0, 10.0, 0, 30.0, false)).unwrap();
+        let mut slow = init(1, 25.0, 0, 0.0, true);
+        slow.target_speed = 0.0;
+        w.push_vehicle(slow).unwrap();
+        let mut ended = false;
+        for _ in 0..3 {
+            let out = w.step(Action::Faster).unwrap();
+            if out.terminated {
+                assert!(out.crashed && w.vehicles().iter().all(|v| v.crashed));
+                assert!(out.reward <= 0.1 + 1e-6);
+                ended = true;
+                break;
+            }
+        }
+        assert!(ended);
+    }
+
+    #[test]
+    fn seeded_spawns_are_deterministic_and_step() {
+        let cfg = HighwayConfig {
+            vehicles_count: 20,
+            ..HighwayConfig::default()
+        };
+        let a: World = spawn_highway(&cfg, SimConfig::default(), &mut rng(3)).unwrap();
+        let b: World = spawn_highway(&cfg, SimConfig::default(), &mut rng(3)).unwrap();
+        assert_eq!(a, b);
+        let too_many = HighwayConfig {
+            vehicles_count: 50,
+            ..HighwayConfig::default()
+        };
+        assert_eq!(
+            spawn_highway::<32, 8>(&too_many, SimConfig::default(), &mut rng(3)),
+            Err(SimError::CapacityFull)
+        );
+        let (mut a, mut b) = (a, b);
+        for k in 0..10 {
+            let act = Action::ALL[k % 5];
+            assert_eq!(a.step(act), b.step(act));
+        }
+        assert_eq!(a, b);
+        assert!(a.vehicles().iter().all(Vehicle::is_finite));
+        assert!((a.time() - 10.0).abs() < 1e-5);
+        assert_eq!(a.frames(), 150);
+    }
+
+    #[test]
+    fn merge_and_roundabout_spawn_and_step() {
+        let mut m: World<8, 16> = spawn_merge(SimConfig::default(), &mut rng(5)).unwrap();
+        assert_eq!((m.vehicles().len(), m.objects().len()), (5, 1));
+        for _ in 0..5 {
+            let out = m.step(Action::Idle).unwrap();
+            assert!((0.0..=1.0).contains(&out.reward));
+        }
+        let sim = SimConfig {
+            target_speeds: TargetSpeeds::new(&[0.0, 8.0, 16.0]).unwrap(),
+            ..SimConfig::default()
+        };
+        let mut r: World<8, 32> = spawn_roundabout(sim, 11.0, &mut rng(7)).unwrap();
+        assert_eq!(r.vehicles().len(), 5);
+        assert!(r.ego().is_some_and(|e| e.route.len() >= 5));
+        let mut truncated = false;
+        for _ in 0..11 {
+            let out = r.step(Action::Idle).unwrap();
+            truncated |= out.truncated;
+            if out.terminated {
+                break;
+            }
+        }
+        assert!(truncated || r.ego().is_some_and(|e| e.crashed));
+        assert!(r.vehicles().iter().all(Vehicle::is_finite));
+    }
+
+    #[test]
+    fn lane_change_reaches_the_next_lane() {
+        let cfg = HighwayConfig {
+            lanes_count: 3,
+            ..HighwayConfig::default()
+        };
+        let mut w: World<2, 4> = highway_world(&cfg, SimConfig::default()).unwrap();
+        w.push_vehicle(init(0, 10.0, 1, 25.0, false)).unwrap();
+        w.step(Action::LaneRight).unwrap();
+        for _ in 0..3 {
+            w.step(Action::Idle).unwrap();
+        }
+        let ego = w.ego().unwrap();
+        assert_eq!(w.road().index(ego.lane).unwrap().id, 2);
+        assert!((ego.position.y - 8.0).abs() < 0.05, "{}", ego.position.y);
+        // At the right edge, LANE_RIGHT is a no-op.
+        w.step(Action::LaneRight).unwrap();
+        assert_eq!(w.road().index(w.ego().unwrap().target_lane).unwrap().id, 2);
+    }
+}
