@@ -60,10 +60,12 @@ pub mod collision;
 pub mod controller;
 pub mod kinematics;
 pub mod lane;
+pub mod planning;
 pub mod regulation;
 pub mod reward;
 pub mod road;
 pub mod scenario;
+pub mod setup;
 pub mod world;
 
 pub use behavior::IdmParams;
