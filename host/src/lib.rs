@@ -5,9 +5,11 @@
 //!
 //! - [`conform`]: runs the language-neutral conformance fixtures
 //!   (`SPEC §10`, `docs/fixtures.md`) against the core.
-//! - [`prompt`]: the paper's commonsense graph prompt.
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
 pub mod conform;
+pub mod episode;
+pub mod llm;
 pub mod prompt;
+pub mod synthetic;

@@ -1,0 +1,432 @@
+//! The built-in offline LLM: a seeded simulation of an LLM that reads the
+//! ground-truth relations (SPEC §2 oracle) and a rule-based sensible action
+//! from the observation, then corrupts them at configured rates, and writes
+//! a text reply — so the parser and trust are exercised exactly as with a
+//! real model.
+//!
+//! Corruptions, each drawn independently per reply:
+//! - relation errors: each relation is replaced by a random other one with
+//!   probability `relation_error_rate`;
+//! - the paper's error injection: from cycle `inject_from`, each relation is
+//!   replaced by a random wrong one with probability `inject_share`;
+//! - action errors: the action is replaced by a random other one with
+//!   probability `action_error_rate`;
+//! - format errors: with probability `format_error_rate` the reply is one
+//!   of the paper's E1–E5 failures (uniformly chosen);
+//! - prose: with probability `prose_rate` the answer is wrapped in chat
+//!   prose and markdown, as real chat models write.
+//!
+//! Every draw comes from PCG32 seeded by `(seed, cycle, sample)`, so a run
+//! is reproducible sample by sample.
+
+use crate::llm::{LlmAnswer, LlmBackend, LlmCycle, LlmRequest};
+use ctrail_core::observation::{Observation, VehicleObservation};
+use ctrail_core::relation::{self, RelationConfig};
+use ctrail_core::rng::{Pcg32, uniform01};
+use ctrail_core::{Action, Relation};
+use rand_core::Rng;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write;
+use std::time::{Duration, Instant};
+
+/// The synthetic LLM's error rates (all probabilities in `[0, 1]`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SyntheticConfig {
+    /// Seed of every draw.
+    pub seed: u64,
+    /// Chance that a relation is wrong (default 0.05).
+    pub relation_error_rate: f32,
+    /// Chance that the action is replaced (default 0.05).
+    pub action_error_rate: f32,
+    /// Chance that a reply is an E1–E5 failure (default 0.05).
+    pub format_error_rate: f32,
+    /// Chance that a reply is wrapped in prose and markdown (default 0.3).
+    pub prose_rate: f32,
+    /// The paper's injection: the first cycle whose relations are corrupted
+    /// (`None`: no injection).
+    pub inject_from: Option<u64>,
+    /// Share of relations the injection replaces (the paper: 0.4).
+    pub inject_share: f32,
+    /// Simulated latency of one reply.
+    pub latency_ms: u64,
+}
+
+impl Default for SyntheticConfig {
+    fn default() -> Self {
+        SyntheticConfig {
+            seed: 0,
+            relation_error_rate: 0.05,
+            action_error_rate: 0.05,
+            format_error_rate: 0.05,
+            prose_rate: 0.3,
+            inject_from: None,
+            inject_share: 0.4,
+            latency_ms: 0,
+        }
+    }
+}
+
+/// The offline LLM.
+#[derive(Clone, Debug)]
+pub struct SyntheticLlm {
+    config: SyntheticConfig,
+    oracle: RelationConfig,
+}
+
+impl SyntheticLlm {
+    /// A synthetic LLM with these rates.
+    #[must_use]
+    pub fn new(config: SyntheticConfig) -> Self {
+        SyntheticLlm {
+            config,
+            oracle: RelationConfig::default(),
+        }
+    }
+
+    /// The reply of sample `sample` at cycle `cycle`.
+    #[must_use]
+    pub fn reply<const N: usize>(
+        &self,
+        observation: &Observation<N>,
+        cycle: u64,
+        sample: u64,
+    ) -> String {
+        let c = &self.config;
+        let stream = cycle.wrapping_mul(1_000_003).wrapping_add(sample);
+        let mut rng = Pcg32::new(c.seed, stream);
+        let injected = c.inject_from.is_some_and(|from| cycle >= from);
+        let ego = observation.ego.id;
+        let mut relations: Vec<(u32, Relation)> = Vec::with_capacity(observation.neighbours.len());
+        for other in &observation.neighbours {
+            let truth = relation::relation(observation.ego.pose(), other.x, other.y, &self.oracle)
+                .unwrap_or(Relation::Ahead);
+            let mut given = truth;
+            if chance(&mut rng, c.relation_error_rate)
+                || (injected && chance(&mut rng, c.inject_share))
+            {
+                given = other_relation(&mut rng, truth);
+            }
+            relations.push((other.id, given));
+        }
+        let mut action = sensible_action(observation, &self.oracle);
+        if chance(&mut rng, c.action_error_rate) {
+            action = other_action(&mut rng, action);
+        }
+        let body = if chance(&mut rng, c.format_error_rate) {
+            format_error(&mut rng, ego, action, &relations)
+        } else {
+            answer(ego, action.prompt_name(), &relations)
+        };
+        if chance(&mut rng, c.prose_rate) {
+            wrap_in_prose(&mut rng, &body)
+        } else {
+            body
+        }
+    }
+}
+
+impl LlmBackend for SyntheticLlm {
+    fn name(&self) -> String {
+        "synthetic".to_owned()
+    }
+
+    fn query(&mut self, request: &LlmRequest<'_>) -> LlmCycle {
+        let start = Instant::now();
+        let latency = Duration::from_millis(self.config.latency_ms);
+        let answers = (0..request.samples as u64)
+            .map(|m| LlmAnswer {
+                text: Ok(self.reply(request.observation, request.cycle, m)),
+                latency,
+                attempts: 1,
+                cached: false,
+            })
+            .collect();
+        if !latency.is_zero() {
+            std::thread::sleep(latency);
+        }
+        LlmCycle {
+            answers,
+            elapsed: start.elapsed(),
+            deadline_missed: false,
+            faults: Vec::new(),
+        }
+    }
+}
+
+/// A rule-based sensible action: keep a safe gap to the leader, change to
+/// a free side lane when the leader is slow and close, speed up when the
+/// lane ahead is free.
+#[must_use]
+pub fn sensible_action<const N: usize>(
+    observation: &Observation<N>,
+    oracle: &RelationConfig,
+) -> Action {
+    let ego = &observation.ego;
+    let safe_gap = 10.0 + 1.5 * ego.speed;
+    let gap_to = |lane_offset: i32| -> (f32, f32) {
+        // (nearest gap ahead, nearest gap behind) in the lane at `lane_offset`.
+        let mut ahead = f32::INFINITY;
+        let mut behind = f32::INFINITY;
+        for other in observation
+            .neighbours
+            .iter()
+            .filter(|o| o.lane == ego.lane + lane_offset)
+        {
+            let dx = other.x - ego.x;
+            if dx >= 0.0 {
+                ahead = ahead.min(dx);
+            } else {
+                behind = behind.min(-dx);
+            }
+        }
+        (ahead, behind)
+    };
+    let leader_speed = observation
+        .neighbours
+        .iter()
+        .filter(|o| {
+            matches!(
+                relation::relation(ego.pose(), o.x, o.y, oracle),
+                Ok(Relation::Ahead)
+            )
+        })
+        .min_by(|a, b| (a.x - ego.x).total_cmp(&(b.x - ego.x)))
+        .map(|o: &VehicleObservation| o.speed);
+    let (ahead, _) = gap_to(0);
+    let lanes = i32::from(observation.road.lanes);
+    let side_free = |offset: i32| {
+        let lane = ego.lane + offset;
+        let (a, b) = gap_to(offset);
+        lane >= 0 && lane < lanes && a > safe_gap && b > 0.5 * safe_gap
+    };
+    if ahead < safe_gap {
+        if leader_speed.is_some_and(|v| v < ego.speed) {
+            if side_free(-1) {
+                return Action::LaneLeft;
+            }
+            if side_free(1) {
+                return Action::LaneRight;
+            }
+        }
+        return Action::Slower;
+    }
+    if ahead > 2.0 * safe_gap && ego.speed < observation.road.speed_limit - 1.0 {
+        return Action::Faster;
+    }
+    Action::Idle
+}
+
+fn chance<R: Rng>(rng: &mut R, p: f32) -> bool {
+    p > 0.0 && uniform01(rng) < p
+}
+
+fn pick<R: Rng, T: Copy>(rng: &mut R, items: &[T]) -> Option<T> {
+    let n = items.len() as u64;
+    if n == 0 {
+        return None;
+    }
+    let index = (u64::from(rng.next_u32()) * n) >> 32;
+    items.get(usize::try_from(index).unwrap_or(0)).copied()
+}
+
+fn other_relation<R: Rng>(rng: &mut R, truth: Relation) -> Relation {
+    let others: Vec<Relation> = Relation::ALL.into_iter().filter(|r| *r != truth).collect();
+    pick(rng, &others).unwrap_or(truth)
+}
+
+fn other_action<R: Rng>(rng: &mut R, action: Action) -> Action {
+    let others: Vec<Action> = Action::ALL.into_iter().filter(|a| *a != action).collect();
+    pick(rng, &others).unwrap_or(action)
+}
+
+fn tuples(ego: u32, relations: &[(u32, Relation)]) -> String {
+    let items: Vec<String> = relations
+        .iter()
+        .map(|(id, r)| format!("({ego}, {id}, {r})"))
+        .collect();
+    format!("[{}]", items.join(", "))
+}
+
+/// The paper's response format.
+fn answer(ego: u32, action: &str, relations: &[(u32, Relation)]) -> String {
+    format!("Action: {action}\nRelation: {}", tuples(ego, relations))
+}
+
+/// One of the paper's E1–E5 failures, built from this reply's content.
+fn format_error<R: Rng>(
+    rng: &mut R,
+    ego: u32,
+    action: Action,
+    relations: &[(u32, Relation)],
+) -> String {
+    match pick(rng, &[1u8, 2, 3, 4, 5]).unwrap_or(1) {
+        1 => {
+            let pairs: Vec<String> = relations
+                .iter()
+                .map(|(id, r)| format!("({id}, {r})"))
+                .collect();
+            format!("{}\n[{}]", action.prompt_name(), pairs.join(", "))
+        }
+        2 => answer(ego, "Move-Straight", relations),
+        3 => {
+            let mut text = format!("Action: {}\nRelation: [", action.prompt_name());
+            let items: Vec<String> = relations
+                .iter()
+                .map(|(id, r)| format!("({id}, {ego}, {r})"))
+                .collect();
+            let _ = write!(text, "{}]", items.join(", "));
+            text
+        }
+        4 => {
+            let mut bad = relations.to_vec();
+            let shown: Vec<String> = bad
+                .iter_mut()
+                .enumerate()
+                .map(|(i, (id, r))| {
+                    if i == 0 {
+                        format!("({ego}, {id}, TopLeft)")
+                    } else {
+                        format!("({ego}, {id}, {r})")
+                    }
+                })
+                .collect();
+            format!(
+                "Action: {}\nRelation: [{}]",
+                action.prompt_name(),
+                shown.join(", ")
+            )
+        }
+        _ => {
+            let second = other_action(rng, action);
+            answer(
+                ego,
+                &format!("{}, {}", action.prompt_name(), second.prompt_name()),
+                relations,
+            )
+        }
+    }
+}
+
+fn wrap_in_prose<R: Rng>(rng: &mut R, body: &str) -> String {
+    let openings = [
+        "Sure! Here is my analysis of the scene.\n\n",
+        "Based on the positions and velocities given, here is my answer:\n\n```\n",
+        "**Answer**\n\n",
+    ];
+    let closings = [
+        "\n\nThis keeps a safe distance to the surrounding vehicles.",
+        "\n```\nLet me know if you need more detail.",
+        "\n\nExplanation: the recommended action follows from the gaps (in metres) to the vehicles nearby.",
+    ];
+    let i = pick(rng, &[0usize, 1, 2]).unwrap_or(0);
+    let opening = openings.get(i).copied().unwrap_or("");
+    let closing = closings.get(i).copied().unwrap_or("");
+    let body = if i == 2 {
+        body.replacen("Action:", "**Action:**", 1)
+    } else {
+        body.to_owned()
+    };
+    format!("{opening}{body}{closing}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ctrail_core::parse::{self, ParseConfig, Reply};
+
+    fn scene() -> Observation {
+        crate::prompt::paper_example()
+    }
+
+    fn parsed(text: &str) -> Reply {
+        parse::parse_reply(text.as_bytes(), 659, &[992, 712], &ParseConfig::default()).unwrap()
+    }
+
+    #[test]
+    fn a_perfect_llm_answers_the_truth() {
+        let perfect = SyntheticConfig {
+            relation_error_rate: 0.0,
+            action_error_rate: 0.0,
+            format_error_rate: 0.0,
+            prose_rate: 0.0,
+            ..SyntheticConfig::default()
+        };
+        let llm = SyntheticLlm::new(perfect);
+        let reply = parsed(&llm.reply(&scene(), 0, 0));
+        assert!(reply.is_clean());
+        assert_eq!(reply.relation_of(992), Some(Relation::RightAhead));
+        assert_eq!(reply.relation_of(712), Some(Relation::Ahead));
+        assert_eq!(
+            reply.action,
+            Ok(sensible_action(&scene(), &RelationConfig::default()))
+        );
+    }
+
+    #[test]
+    fn replies_are_reproducible_and_vary_by_sample() {
+        let llm = SyntheticLlm::new(SyntheticConfig {
+            relation_error_rate: 0.5,
+            ..SyntheticConfig::default()
+        });
+        assert_eq!(llm.reply(&scene(), 3, 1), llm.reply(&scene(), 3, 1));
+        let distinct: std::collections::HashSet<String> =
+            (0..20).map(|m| llm.reply(&scene(), 3, m)).collect();
+        assert!(distinct.len() > 1);
+    }
+
+    #[test]
+    fn injection_corrupts_from_its_cycle() {
+        let config = SyntheticConfig {
+            relation_error_rate: 0.0,
+            format_error_rate: 0.0,
+            inject_from: Some(4),
+            inject_share: 1.0,
+            ..SyntheticConfig::default()
+        };
+        let llm = SyntheticLlm::new(config);
+        let before = parsed(&llm.reply(&scene(), 3, 0));
+        let after = parsed(&llm.reply(&scene(), 4, 0));
+        assert_eq!(before.relation_of(712), Some(Relation::Ahead));
+        assert_ne!(after.relation_of(712), Some(Relation::Ahead));
+        assert_ne!(after.relation_of(992), Some(Relation::RightAhead));
+    }
+
+    #[test]
+    fn format_errors_are_the_papers() {
+        let llm = SyntheticLlm::new(SyntheticConfig {
+            format_error_rate: 1.0,
+            prose_rate: 0.0,
+            ..SyntheticConfig::default()
+        });
+        let mut clean = 0;
+        for m in 0..40 {
+            if parsed(&llm.reply(&scene(), 0, m)).is_clean() {
+                clean += 1;
+            }
+        }
+        assert_eq!(clean, 0, "every E1-E5 reply is flagged");
+    }
+
+    #[test]
+    fn the_sensible_action_brakes_behind_a_slow_leader() {
+        let mut obs = scene();
+        obs.neighbours[1].x = 420.0;
+        obs.neighbours[1].speed = 15.0;
+        // The right lane has 992 close ahead, the left lane does not exist.
+        assert_eq!(
+            sensible_action(&obs, &RelationConfig::default()),
+            Action::Slower
+        );
+        obs.ego.lane = 1;
+        obs.ego.y = 4.0;
+        obs.neighbours[0].lane = 2;
+        obs.neighbours[0].y = 8.0;
+        obs.neighbours[1].lane = 1;
+        obs.neighbours[1].y = 4.0;
+        assert_eq!(
+            sensible_action(&obs, &RelationConfig::default()),
+            Action::LaneLeft
+        );
+    }
+}

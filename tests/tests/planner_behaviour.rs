@@ -1,0 +1,133 @@
+//! The planner in the closed loop on the compact simulator, with scripted
+//! answers (issue 4's behaviour tests): (a) correct relations and a
+//! sensible action, (b) the paper's error injection, (c) garbage replies.
+
+use ctrail_core::Action;
+use ctrail_core::observation::Scenario;
+use ctrail_core::planner::{Ablation, Degradation};
+use ctrail_core::sim::setup::SceneConfig;
+use ctrail_host::episode::{EpisodeConfig, EpisodeLog, run_episode};
+use ctrail_host::llm::{LlmAnswer, LlmBackend, LlmCycle, LlmRequest};
+use ctrail_host::synthetic::{SyntheticConfig, SyntheticLlm};
+use std::time::Duration;
+
+const EPISODES: u64 = 20;
+const STEPS: u32 = 10;
+
+fn truthful() -> SyntheticConfig {
+    SyntheticConfig { relation_error_rate: 0.0, action_error_rate: 0.0, format_error_rate: 0.0, ..SyntheticConfig::default() }
+}
+
+fn episode(seed: u64, ablation: Ablation, llm: SyntheticConfig) -> EpisodeLog {
+    let config = EpisodeConfig {
+        scenario: Scenario::Highway,
+        seed,
+        steps: STEPS,
+        ablation,
+        scene: SceneConfig::SEEN,
+        ..EpisodeConfig::default()
+    };
+    let mut backend = SyntheticLlm::new(SyntheticConfig { seed, ..llm });
+    run_episode(&config, &mut backend, |_| {}).unwrap()
+}
+
+/// Mean C_t per step over the episodes that reached that step.
+fn mean_trust_by_step(logs: &[EpisodeLog]) -> Vec<f32> {
+    (0..STEPS as usize)
+        .map(|k| {
+            let values: Vec<f32> = logs.iter().filter_map(|l| l.steps.get(k)).map(|s| s.trust.c_t).collect();
+            values.iter().sum::<f32>() / values.len().max(1) as f32
+        })
+        .collect()
+}
+
+/// Normalised entropy of the root visits, averaged over steps from `from`.
+fn visit_spread(logs: &[EpisodeLog], from: usize) -> f32 {
+    let mut sum = 0.0;
+    let mut n = 0;
+    for step in logs.iter().flat_map(|l| l.steps.iter().skip(from)) {
+        let total: u32 = step.plan.root.iter().map(|r| r.visits).sum();
+        let h: f32 = step
+            .plan
+            .root
+            .iter()
+            .filter(|r| r.visits > 0)
+            .map(|r| {
+                let p = r.visits as f32 / total as f32;
+                -p * p.ln()
+            })
+            .sum();
+        sum += h / (Action::COUNT as f32).ln();
+        n += 1;
+    }
+    sum / n.max(1) as f32
+}
+
+fn crashes(logs: &[EpisodeLog]) -> usize {
+    logs.iter().filter(|l| l.crashed).count()
+}
+
+#[test]
+fn a_truthful_llm_is_trusted_and_crashes_less_than_plain_ucb1() {
+    let trusted: Vec<EpisodeLog> = (0..EPISODES).map(|s| episode(s, Ablation::default(), truthful())).collect();
+    let ucb1 = Ablation { without_dirichlet: true, ..Ablation::default() };
+    let plain: Vec<EpisodeLog> = (0..EPISODES).map(|s| episode(s, ucb1, truthful())).collect();
+    let course = mean_trust_by_step(&trusted);
+    println!("(a) C_t by step: {course:.3?}");
+    println!("(a) crashes: C-TRAIL {} of {EPISODES}, plain UCB1 {} of {EPISODES}", crashes(&trusted), crashes(&plain));
+    println!("(a) root visit spread: {:.3}", visit_spread(&trusted, 3));
+    let settled = course.iter().skip(2).copied().fold(f32::INFINITY, f32::min);
+    assert!(settled > 0.8, "C_t should settle high: {course:?}");
+    assert!(crashes(&trusted) < crashes(&plain), "C-TRAIL {} vs UCB1 {}", crashes(&trusted), crashes(&plain));
+}
+
+#[test]
+fn injected_errors_lower_trust_and_spread_the_search() {
+    let injected = SyntheticConfig { inject_from: Some(3), inject_share: 0.4, ..truthful() };
+    let clean: Vec<EpisodeLog> = (0..EPISODES).map(|s| episode(s, Ablation::default(), truthful())).collect();
+    let noisy: Vec<EpisodeLog> = (0..EPISODES).map(|s| episode(s, Ablation::default(), injected)).collect();
+    let course = mean_trust_by_step(&noisy);
+    println!("(b) C_t by step (40 % injected from step 4): {course:.3?}");
+    let (at3, at10) = (course[2], course[9]);
+    println!("(b) C_t step 3 = {at3:.3}, step 10 = {at10:.3}");
+    assert!(at10 <= at3 * 2.0 / 3.0, "step 3 {at3}, step 10 {at10}");
+    let (spread_clean, spread_noisy) = (visit_spread(&clean, 3), visit_spread(&noisy, 3));
+    println!("(b) root visit spread from step 4: clean {spread_clean:.3}, injected {spread_noisy:.3}");
+    assert!(spread_noisy > spread_clean);
+}
+
+/// Replies that are no answer at all.
+struct Garbage;
+
+impl LlmBackend for Garbage {
+    fn name(&self) -> String {
+        "garbage".to_owned()
+    }
+
+    fn query(&mut self, request: &LlmRequest<'_>) -> LlmCycle {
+        let junk = ["", "   ", "I am not sure.", "```json\n{\"speed\": fast}\n```", "Action Faster Relation", "\u{0}\u{7f}(((", "Relation: [(1, 2, 3)]"];
+        let answers = (0..request.samples)
+            .map(|m| LlmAnswer {
+                text: Ok(junk[(m + request.cycle as usize) % junk.len()].to_owned()),
+                latency: Duration::ZERO,
+                attempts: 1,
+                cached: false,
+            })
+            .collect();
+        LlmCycle { answers, elapsed: Duration::ZERO, deadline_missed: false, faults: Vec::new() }
+    }
+}
+
+#[test]
+fn garbage_degrades_and_still_plans_every_cycle() {
+    let config = EpisodeConfig { steps: STEPS, ..EpisodeConfig::default() };
+    let log = run_episode(&config, &mut Garbage, |_| {}).unwrap();
+    assert!(!log.steps.is_empty());
+    for step in &log.steps {
+        assert_eq!(step.plan.degraded, Some(Degradation::NoValidAnswer), "step {}", step.step);
+        assert_eq!(step.trust.c_t, 0.0);
+        assert!(Action::ALL.contains(&step.plan.action));
+        assert_eq!(step.plan.root.iter().map(|r| r.visits).sum::<u32>(), 50);
+    }
+    assert!(log.crashed || log.steps.len() == STEPS as usize);
+}
