@@ -266,8 +266,24 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         if !observation.is_finite() {
             return Err(PlanError::NonFinite);
         }
-        let queries = u16::try_from(answers.len()).map_err(|_| PlanError::TooManyAnswers)?;
         let model = M::from_observation(observation).map_err(PlanError::Model)?;
+        self.recall_with_model(model, observation, answers)
+    }
+
+    /// [`Planner::recall`] with a world model the caller already has — the
+    /// simulator's own state when the planner drives a simulation, as
+    /// rl-agents' MCTS copies highway-env (the paper's setting) — instead
+    /// of one built from the observation.
+    pub fn recall_with_model<const T: usize>(
+        &mut self,
+        model: M,
+        observation: &Observation<N>,
+        answers: &[Option<Reply<T>>],
+    ) -> Result<TrustReport<N>, PlanError<M::Error>> {
+        if !observation.is_finite() {
+            return Err(PlanError::NonFinite);
+        }
+        let queries = u16::try_from(answers.len()).map_err(|_| PlanError::TooManyAnswers)?;
         let cfg = &self.config;
         let ego = observation.ego;
 

@@ -41,6 +41,21 @@ pub struct EpisodeConfig {
     pub ablation: Ablation,
     /// The scene's density and width.
     pub scene: SceneConfig,
+    /// What the search simulates.
+    pub world_model: WorldModelSource,
+}
+
+/// Where the planner's world model comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize)]
+pub enum WorldModelSource {
+    /// A copy of the simulator's true state (IDM exponents, lane-change
+    /// timers and all), as rl-agents' MCTS deep-copies highway-env: the
+    /// paper's setting.
+    #[default]
+    Simulator,
+    /// A world rebuilt from the observation alone, as on a vehicle, where
+    /// the others' internals are unknown and take highway-env's defaults.
+    Observation,
 }
 
 impl Default for EpisodeConfig {
@@ -55,6 +70,7 @@ impl Default for EpisodeConfig {
             core: Config::default(),
             ablation: Ablation::default(),
             scene: SceneConfig::SEEN,
+            world_model: WorldModelSource::Simulator,
         }
     }
 }
@@ -230,9 +246,13 @@ pub fn run_episode(
                 latency_ms: ms(answer.latency),
             });
         }
-        let trust = planner
-            .recall(&observation, &answers)
-            .map_err(|e| EpisodeError::Planner(e.to_string()))?;
+        let recalled = match config.world_model {
+            WorldModelSource::Simulator => {
+                planner.recall_with_model(world.clone(), &observation, &answers)
+            }
+            WorldModelSource::Observation => planner.recall(&observation, &answers),
+        };
+        let trust = recalled.map_err(|e| EpisodeError::Planner(e.to_string()))?;
         let recall_time = start.elapsed();
 
         let start = Instant::now();

@@ -154,64 +154,87 @@ impl LlmBackend for SyntheticLlm {
     }
 }
 
-/// A rule-based sensible action: keep a safe gap to the leader, change to
-/// a free side lane when the leader is slow and close, speed up when the
-/// lane ahead is free.
+/// A rule-based sensible action, as a careful human driver would choose:
+/// finish a lane change under way; behind a slower leader closer than a
+/// two-second gap, move to the side lane with the most room ahead whose
+/// gaps are safe, else brake (unless the leader is slower than the ego can
+/// go, when the roomier side lane with acceptable gaps is the way out);
+/// with a free lane ahead, speed up to the limit; otherwise keep lane and
+/// speed.
 #[must_use]
 pub fn sensible_action<const N: usize>(
     observation: &Observation<N>,
-    oracle: &RelationConfig,
+    _oracle: &RelationConfig,
 ) -> Action {
+    /// The slowest speed an MDP ego can be told to hold (highway-env's lowest target speed).
+    const SLOWEST_TARGET: f32 = 20.0;
     let ego = &observation.ego;
-    let safe_gap = 10.0 + 1.5 * ego.speed;
-    let gap_to = |lane_offset: i32| -> (f32, f32) {
-        // (nearest gap ahead, nearest gap behind) in the lane at `lane_offset`.
-        let mut ahead = f32::INFINITY;
-        let mut behind = f32::INFINITY;
+    let v = ego.speed.max(1.0);
+    if ego.heading.abs() > 0.03 {
+        return Action::Idle;
+    }
+    // Nearest vehicle ahead and behind in the lane at `offset`: (gap, speed).
+    let nearest = |offset: i32| -> (Option<(f32, f32)>, Option<(f32, f32)>) {
+        let mut ahead: Option<(f32, f32)> = None;
+        let mut behind: Option<(f32, f32)> = None;
         for other in observation
             .neighbours
             .iter()
-            .filter(|o| o.lane == ego.lane + lane_offset)
+            .filter(|o| o.lane == ego.lane + offset)
         {
             let dx = other.x - ego.x;
             if dx >= 0.0 {
-                ahead = ahead.min(dx);
-            } else {
-                behind = behind.min(-dx);
+                if ahead.is_none_or(|(g, _)| dx < g) {
+                    ahead = Some((dx, other.speed));
+                }
+            } else if behind.is_none_or(|(g, _)| -dx < g) {
+                behind = Some((-dx, other.speed));
             }
         }
         (ahead, behind)
     };
-    let leader_speed = observation
-        .neighbours
-        .iter()
-        .filter(|o| {
-            matches!(
-                relation::relation(ego.pose(), o.x, o.y, oracle),
-                Ok(Relation::Ahead)
-            )
-        })
-        .min_by(|a, b| (a.x - ego.x).total_cmp(&(b.x - ego.x)))
-        .map(|o: &VehicleObservation| o.speed);
-    let (ahead, _) = gap_to(0);
     let lanes = i32::from(observation.road.lanes);
-    let side_free = |offset: i32| {
-        let lane = ego.lane + offset;
-        let (a, b) = gap_to(offset);
-        lane >= 0 && lane < lanes && a > safe_gap && b > 0.5 * safe_gap
+    // Room ahead in a side lane whose gaps allow a change (`margin` scales the gaps).
+    let side_room = |offset: i32, margin: f32| -> Option<f32> {
+        if !(0..lanes).contains(&(ego.lane + offset)) {
+            return None;
+        }
+        let (ahead, behind) = nearest(offset);
+        let ahead_ok =
+            ahead.is_none_or(|(gap, speed)| gap > margin * (10.0 + v + 3.0 * (v - speed).max(0.0)));
+        let behind_ok =
+            behind.is_none_or(|(gap, speed)| gap > margin * (10.0 + 3.0 * (speed - v).max(0.0)));
+        (ahead_ok && behind_ok).then(|| ahead.map_or(f32::INFINITY, |(gap, _)| gap))
     };
-    if ahead < safe_gap {
-        if leader_speed.is_some_and(|v| v < ego.speed) {
-            if side_free(-1) {
-                return Action::LaneLeft;
-            }
-            if side_free(1) {
-                return Action::LaneRight;
-            }
+    let best_side = |margin: f32| -> Option<Action> {
+        match (side_room(-1, margin), side_room(1, margin)) {
+            (Some(l), Some(r)) => Some(if l >= r {
+                Action::LaneLeft
+            } else {
+                Action::LaneRight
+            }),
+            (Some(_), None) => Some(Action::LaneLeft),
+            (None, Some(_)) => Some(Action::LaneRight),
+            (None, None) => None,
+        }
+    };
+    let (ahead, _) = nearest(0);
+    if let Some((gap, leader_speed)) = ahead
+        && gap < 10.0 + 2.0 * v
+        && leader_speed < v + 1.0
+    {
+        if let Some(change) = best_side(1.0) {
+            return change;
+        }
+        if leader_speed < SLOWEST_TARGET
+            && let Some(change) = best_side(0.6)
+        {
+            return change;
         }
         return Action::Slower;
     }
-    if ahead > 2.0 * safe_gap && ego.speed < observation.road.speed_limit - 1.0 {
+    let free = ahead.is_none_or(|(gap, _)| gap > 10.0 + 3.0 * v);
+    if free && ego.speed < observation.road.speed_limit - 1.0 {
         return Action::Faster;
     }
     Action::Idle
