@@ -20,9 +20,11 @@
 //! is reproducible sample by sample.
 
 use crate::llm::{LlmAnswer, LlmBackend, LlmCycle, LlmRequest};
-use ctrail_core::observation::{Observation, VehicleObservation};
+use ctrail_core::observation::Observation;
 use ctrail_core::relation::{self, RelationConfig};
 use ctrail_core::rng::{Pcg32, uniform01};
+use ctrail_core::sim::World;
+use ctrail_core::sim::planning::{reference_step, reference_world, world_from_observation};
 use ctrail_core::{Action, Relation};
 use rand_core::Rng;
 use serde::{Deserialize, Serialize};
@@ -154,90 +156,86 @@ impl LlmBackend for SyntheticLlm {
     }
 }
 
-/// A rule-based sensible action, as a careful human driver would choose:
-/// finish a lane change under way; behind a slower leader closer than a
-/// two-second gap, move to the side lane with the most room ahead whose
-/// gaps are safe, else brake (unless the leader is slower than the ego can
-/// go, when the roomier side lane with acceptable gaps is the way out);
-/// with a free lane ahead, speed up to the limit; otherwise keep lane and
-/// speed.
+/// A sensible action, as a careful human driver would choose it: what
+/// highway-env's human-like driver (IDM with MOBIL, the reference driver of
+/// SPEC §9) does from this observation in one policy step, as a meta-action
+/// (the lane change MOBIL makes, else `Faster`/`Slower` when IDM's speed
+/// changes by over 1 m/s, else `IDLE`) — unless that action, followed by
+/// keeping lane and speed for [`LOOKAHEAD_STEPS`] steps, ends in a
+/// collision in the observed scene; then the collision-free action with the
+/// most reward. Falls back to `IDLE` when the scene cannot be simulated.
 #[must_use]
 pub fn sensible_action<const N: usize>(
     observation: &Observation<N>,
     _oracle: &RelationConfig,
 ) -> Action {
-    /// The slowest speed an MDP ego can be told to hold (highway-env's lowest target speed).
-    const SLOWEST_TARGET: f32 = 20.0;
-    let ego = &observation.ego;
-    let v = ego.speed.max(1.0);
-    if ego.heading.abs() > 0.03 {
+    let Ok(world) = world_from_observation::<32, 32, N>(observation) else {
         return Action::Idle;
-    }
-    // Nearest vehicle ahead and behind in the lane at `offset`: (gap, speed).
-    let nearest = |offset: i32| -> (Option<(f32, f32)>, Option<(f32, f32)>) {
-        let mut ahead: Option<(f32, f32)> = None;
-        let mut behind: Option<(f32, f32)> = None;
-        for other in observation
-            .neighbours
-            .iter()
-            .filter(|o| o.lane == ego.lane + offset)
-        {
-            let dx = other.x - ego.x;
-            if dx >= 0.0 {
-                if ahead.is_none_or(|(g, _)| dx < g) {
-                    ahead = Some((dx, other.speed));
-                }
-            } else if behind.is_none_or(|(g, _)| -dx < g) {
-                behind = Some((-dx, other.speed));
+    };
+    let human = human_action(&world, observation);
+    let outlook = |action: Action| -> Option<f32> {
+        let mut trial = world.clone();
+        let mut total = 0.0f32;
+        for step in 0..LOOKAHEAD_STEPS {
+            let out = trial
+                .step(if step == 0 { action } else { Action::Idle })
+                .ok()?;
+            if out.crashed {
+                return None;
+            }
+            total += out.reward;
+            if out.terminated || out.truncated {
+                break;
             }
         }
-        (ahead, behind)
+        Some(total)
     };
-    let lanes = i32::from(observation.road.lanes);
-    // Room ahead in a side lane whose gaps allow a change (`margin` scales the gaps).
-    let side_room = |offset: i32, margin: f32| -> Option<f32> {
-        if !(0..lanes).contains(&(ego.lane + offset)) {
-            return None;
-        }
-        let (ahead, behind) = nearest(offset);
-        let ahead_ok =
-            ahead.is_none_or(|(gap, speed)| gap > margin * (10.0 + v + 3.0 * (v - speed).max(0.0)));
-        let behind_ok =
-            behind.is_none_or(|(gap, speed)| gap > margin * (10.0 + 3.0 * (speed - v).max(0.0)));
-        (ahead_ok && behind_ok).then(|| ahead.map_or(f32::INFINITY, |(gap, _)| gap))
-    };
-    let best_side = |margin: f32| -> Option<Action> {
-        match (side_room(-1, margin), side_room(1, margin)) {
-            (Some(l), Some(r)) => Some(if l >= r {
-                Action::LaneLeft
-            } else {
-                Action::LaneRight
-            }),
-            (Some(_), None) => Some(Action::LaneLeft),
-            (None, Some(_)) => Some(Action::LaneRight),
-            (None, None) => None,
-        }
-    };
-    let (ahead, _) = nearest(0);
-    if let Some((gap, leader_speed)) = ahead
-        && gap < 10.0 + 2.0 * v
-        && leader_speed < v + 1.0
-    {
-        if let Some(change) = best_side(1.0) {
-            return change;
-        }
-        if leader_speed < SLOWEST_TARGET
-            && let Some(change) = best_side(0.6)
+    if outlook(human).is_some() {
+        return human;
+    }
+    let mut best: Option<(Action, f32)> = None;
+    for action in Action::ALL {
+        if let Some(value) = outlook(action)
+            && best.is_none_or(|(_, b)| value > b)
         {
-            return change;
+            best = Some((action, value));
         }
-        return Action::Slower;
     }
-    let free = ahead.is_none_or(|(gap, _)| gap > 10.0 + 3.0 * v);
-    if free && ego.speed < observation.road.speed_limit - 1.0 {
-        return Action::Faster;
+    best.map_or(human, |(a, _)| a)
+}
+
+/// Policy steps the sensible action looks ahead for collisions.
+pub const LOOKAHEAD_STEPS: u32 = 3;
+
+/// The reference driver's next move, as a meta-action.
+fn human_action<const N: usize>(world: &World, observation: &Observation<N>) -> Action {
+    /// Speed change (m/s) over one step that counts as a speed action.
+    const SPEED_STEP: f32 = 1.0;
+    let Ok(mut reference) = reference_world(world) else {
+        return Action::Idle;
+    };
+    reference_step(&mut reference);
+    let ego = observation.ego;
+    let Some(after) = reference.vehicles().iter().find(|v| v.id == ego.id) else {
+        return Action::Idle;
+    };
+    let target = reference
+        .road()
+        .index(after.target_lane)
+        .map_or(ego.lane, |i| i32::from(i.id));
+    let settled = ego.target_lane == ego.lane;
+    let change = after.speed - ego.speed;
+    if settled && target < ego.lane {
+        Action::LaneLeft
+    } else if settled && target > ego.lane {
+        Action::LaneRight
+    } else if change > SPEED_STEP {
+        Action::Faster
+    } else if change < -SPEED_STEP {
+        Action::Slower
+    } else {
+        Action::Idle
     }
-    Action::Idle
 }
 
 fn chance<R: Rng>(rng: &mut R, p: f32) -> bool {

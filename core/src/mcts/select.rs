@@ -25,6 +25,23 @@ pub struct SearchConfig {
     pub c_uct: f32,
     /// Below this `C_t` the planner falls back to UCB1, 0.05.
     pub trust_floor: f32,
+    /// The value PUCT gives an action not yet tried at a visited node.
+    pub first_play: FirstPlay,
+}
+
+/// What PUCT takes `Q(h, a)` to be for an action not yet tried at a node
+/// that has been visited (SPEC §8 leaves it open; at a fresh node every
+/// action ties and the prior picks, whatever this says).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, MaxSize)]
+pub enum FirstPlay {
+    /// 0, the value of a crash: a confident prior is never questioned.
+    Zero,
+    /// The best value (`Qn = 1`) at the root, 0 deeper: every root action is
+    /// tried once, in prior order, before any is tried twice.
+    #[default]
+    OptimisticAtRoot,
+    /// The best value at every node.
+    Optimistic,
 }
 
 impl Default for SearchConfig {
@@ -37,6 +54,7 @@ impl Default for SearchConfig {
             lambda: 1.0,
             c_uct: core::f32::consts::SQRT_2,
             trust_floor: 0.05,
+            first_play: FirstPlay::default(),
         }
     }
 }

@@ -9,7 +9,7 @@
 //! entries, nothing recurses, and a full arena only stops expansion (the
 //! refusals are counted in the report).
 
-use super::select::{self, NodeStats, SearchConfig, SelectionRule};
+use super::select::{self, FirstPlay, NodeStats, SearchConfig, SelectionRule};
 use crate::policy::ActionValues;
 use crate::relation::Pose;
 use crate::{Action, math};
@@ -270,13 +270,25 @@ impl<const NODES: usize> Tree<NODES> {
         config: &SearchConfig,
         q_scale: f32,
     ) -> Action {
-        let stats = self
+        let mut stats = self
             .nodes
             .get(node as usize)
             .map(Node::stats)
             .unwrap_or_default();
         match guidance.rule {
             SelectionRule::TrustPuct => {
+                let optimistic = match config.first_play {
+                    FirstPlay::Zero => false,
+                    FirstPlay::OptimisticAtRoot => node == 0,
+                    FirstPlay::Optimistic => true,
+                };
+                if optimistic && stats.n.iter().any(|&n| n > 0) {
+                    for (q, n) in stats.q.iter_mut().zip(&stats.n) {
+                        if *n == 0 {
+                            *q = q_scale;
+                        }
+                    }
+                }
                 let scores = select::puct_scores(
                     &stats,
                     &guidance.prior,
@@ -610,6 +622,33 @@ mod tests {
             faster(&sharp),
             faster(&flat)
         );
+    }
+
+    #[test]
+    fn an_optimistic_first_play_tries_every_root_action() {
+        let prior = [0.01, 0.01, 0.01, 0.96, 0.01];
+        let model = Line {
+            x: 0.0,
+            lane: 1,
+            wall: false,
+        };
+        let visits = |first_play| {
+            let config = SearchConfig {
+                first_play,
+                ..SearchConfig::default()
+            };
+            let report = Tree::<256>::new()
+                .search(
+                    &model,
+                    &guidance(SelectionRule::TrustPuct, prior),
+                    &config,
+                    &mut Pcg32::seed_from_u64(4),
+                )
+                .unwrap();
+            report.root.map(|r| r.visits)
+        };
+        assert!(visits(FirstPlay::OptimisticAtRoot).iter().all(|&n| n >= 1));
+        assert!(visits(FirstPlay::Zero).iter().any(|&n| n == 0));
     }
 
     #[test]
