@@ -626,7 +626,8 @@ mod tests {
 
     #[test]
     fn an_optimistic_first_play_tries_every_root_action() {
-        let prior = [0.01, 0.01, 0.01, 0.96, 0.01];
+        // A confident prior on a poor action (SLOWER earns 0.2 a step).
+        let prior = [0.01, 0.01, 0.01, 0.01, 0.96];
         let model = Line {
             x: 0.0,
             lane: 1,
