@@ -21,7 +21,9 @@
 use ctrail_core::observation::Observation;
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
 use ctrail_core::{Relation, VehicleId};
+use ctrail_core::relation::RelationConfig;
 use ctrail_host::llm::openai::{OpenAiBackend, OpenAiConfig};
+use ctrail_host::prompt::{commonsense_prompt, paper_example};
 use ctrail_host::llm::{LlmAnswer, LlmBackend, LlmRequest};
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -32,37 +34,10 @@ const EGO: VehicleId = 659;
 const NEIGHBOURS: [(VehicleId, Relation); 2] =
     [(992, Relation::RightAhead), (712, Relation::Ahead)];
 
-/// The paper's commonsense graph prompt for its example scene (figure
-/// "Commonsense Graph Prompt"): the ego and two neighbours.
-const PROMPT: &str = "[TASK]
-You are given a structured description of a driving environment, including the driving scenario, \
-the ego vehicle's intention, and a predefined set of high-level actions and relations. Your task is \
-to analyze the provided context and generate two types of outputs:
-• [Action] A recommended high-level driving action selected from the available action set.
-• [Relations] A structured set of spatial relations between the ego vehicle and neighboring vehicles, \
-using only the predefined relation types.
-
-[DRIVING SCENARIO]
-The driving scenario is a four-lane highway.
-• Ego Vehicle [659]: The ego vehicle is driving in lane 1. Its position is (408.13, 0.00), with a velocity of 24.03 m/s and an acceleration of -0.05 m/s².
-• Vehicle [992]: This vehicle is positioned ahead and right of the ego vehicle. Its position is (422.72, 4.00), with a velocity of 17.25 m/s and an acceleration of -1.33 m/s².
-• Vehicle [712]: This vehicle is driving in the same lane as the ego vehicle and is positioned ahead. Its position is (442.23, 0.00), with a velocity of 22.84 m/s and an acceleration of -1.49 m/s².
-
-[INTENTION]
-Drive safely and avoid potential collisions.
-
-[AVAILABLE ACTIONS]
-Exactly one high-level action must be selected from:
-IDLE | Turn-Right | Turn-Left | Faster | Slower
-
-[AVAILABLE RELATIONS]
-Each relation should be selected from:
-Ahead | Back | Left | Right | LeftAhead | RightAhead | LeftBack | RightBack
-
-[RESPONSE FORMAT]
-Action: ActionName
-Relation: [(Ego Vehicle ID, Surrounding Vehicle ID, Relation)]
-";
+/// The paper's commonsense graph prompt for its example scene.
+fn prompt() -> String {
+    commonsense_prompt(&paper_example(), &RelationConfig::default())
+}
 
 fn url() -> Option<String> {
     let url = std::env::var(URL_ENV).ok().filter(|u| !u.trim().is_empty());
@@ -87,9 +62,9 @@ fn backend(url: String) -> OpenAiBackend {
     OpenAiBackend::new(config).unwrap()
 }
 
-fn request<'a>(samples: usize, cycle: u64, observation: &'a Observation) -> LlmRequest<'a> {
+fn request<'a>(prompt: &'a str, samples: usize, cycle: u64, observation: &'a Observation) -> LlmRequest<'a> {
     LlmRequest {
-        prompt: PROMPT,
+        prompt,
         samples,
         temperature: 0.7,
         max_tokens: 128,
@@ -201,8 +176,9 @@ fn median(values: &mut [Duration]) -> Duration {
 fn smollm2_answers_a_driving_prompt_with_five_samples() {
     let Some(url) = url() else { return };
     let mut backend = backend(url);
-    let observation = Observation::default();
-    let cycle = backend.query(&request(5, 0, &observation));
+    let observation = paper_example();
+    let prompt = prompt();
+    let cycle = backend.query(&request(&prompt, 5, 0, &observation));
     assert_eq!(cycle.answers.len(), 5, "{cycle:?}");
     let mut tally = Tally::default();
     for (k, answer) in cycle.answers.iter().enumerate() {
@@ -252,12 +228,13 @@ fn smollm2_parse_outcomes_survey() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(50);
     let mut backend = backend(url);
-    let observation = Observation::default();
+    let observation = paper_example();
+    let prompt = prompt();
 
     let mut single = Vec::new();
     for cycle in 0..10 {
         let answer = backend
-            .query(&request(1, cycle, &observation))
+            .query(&request(&prompt, 1, cycle, &observation))
             .answers
             .remove(0);
         if answer.text.is_ok() {
@@ -278,7 +255,7 @@ fn smollm2_parse_outcomes_survey() {
     let mut cycle = 100;
     // Bounded: at most twice the cycles needed, whatever comes back.
     while tally.replies < wanted && cycle < 100 + 2 * wanted.div_ceil(5) as u64 {
-        let result = backend.query(&request(5, cycle, &observation));
+        let result = backend.query(&request(&prompt, 5, cycle, &observation));
         cycles.push(result.elapsed);
         for answer in result.answers.iter().take(wanted - tally.replies) {
             latencies.push(answer.latency);
