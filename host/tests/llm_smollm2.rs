@@ -42,6 +42,8 @@ fn prompt() -> String {
 fn url() -> Option<String> {
     let url = std::env::var(URL_ENV).ok().filter(|u| !u.trim().is_empty());
     if url.is_none() {
+        // CI starts the server (.ci/run); there a missing URL is a failure, not a skip.
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "{URL_ENV} must be set in CI");
         println!(
             "{URL_ENV} is not set: skipping the SmolLM2 test (start the server with `bash .ci/llm-server.sh start`)"
         );
