@@ -1,4 +1,14 @@
 //! `ctrail`: the command line of ctrail.
+//!
+//! - `ctrail run`: the closed loop of C-TRAIL on the compact simulator,
+//!   offline by default (the synthetic LLM); a per-step table, and a JSON
+//!   log and two figures in the output folder.
+//! - `ctrail sim`: the compact simulator under a fixed policy, with a
+//!   per-step table and a figure of the scene.
+//! - `ctrail conform`: the conformance fixtures against the core.
+
+mod cli;
+mod svg;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -14,6 +24,11 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the closed loop (observe, recall, plan, act, update) with an LLM;
+    /// with no flags: offline, highway, seed 0, 10 steps.
+    Run(cli::run::RunArgs),
+    /// Step the compact simulator under a fixed policy and draw the scene.
+    Sim(cli::sim::SimArgs),
     /// Run conformance fixtures (files or folders) against the core.
     Conform {
         /// Fixture files or folders (searched recursively for *.json).
@@ -24,15 +39,24 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.command {
+    let result = match cli.command {
+        Command::Run(args) => cli::run::run(&args),
+        Command::Sim(args) => cli::sim::run(&args),
         Command::Conform { paths } => {
             let report = ctrail_host::conform::run_paths(&paths);
             println!("{report}");
-            if report.ok() {
+            return if report.ok() {
                 ExitCode::SUCCESS
             } else {
                 ExitCode::FAILURE
-            }
+            };
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
         }
     }
 }

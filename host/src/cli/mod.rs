@@ -1,0 +1,124 @@
+//! The user-facing commands of `ctrail`: `run` (the closed loop with an
+//! LLM) and `sim` (the compact simulator on its own), with what they share:
+//! argument types, errors, the configuration file and the figures.
+
+pub mod config;
+pub mod figures;
+pub mod run;
+pub mod sim;
+
+use clap::ValueEnum;
+use ctrail_core::observation::Scenario;
+use ctrail_host::episode::{EpisodeError, WorldModelSource};
+use ctrail_host::llm::LlmFault;
+use serde::Deserialize;
+use std::fmt;
+
+/// A scenario as the command line and the configuration file name it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ScenarioArg {
+    /// `highway-v0`: a straight multi-lane road.
+    Highway,
+    /// `merge-v0`: a highway with an on-ramp.
+    Merge,
+    /// `roundabout-v0`.
+    Roundabout,
+    /// `intersection-v0`.
+    Intersection,
+}
+
+impl From<ScenarioArg> for Scenario {
+    fn from(s: ScenarioArg) -> Self {
+        match s {
+            ScenarioArg::Highway => Scenario::Highway,
+            ScenarioArg::Merge => Scenario::Merge,
+            ScenarioArg::Roundabout => Scenario::Roundabout,
+            ScenarioArg::Intersection => Scenario::Intersection,
+        }
+    }
+}
+
+/// What the planner's search simulates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WorldModelArg {
+    /// A copy of the simulator's true state (the paper's setting).
+    Simulator,
+    /// A world rebuilt from the observation alone, as on a vehicle.
+    Observation,
+}
+
+impl From<WorldModelArg> for WorldModelSource {
+    fn from(w: WorldModelArg) -> Self {
+        match w {
+            WorldModelArg::Simulator => WorldModelSource::Simulator,
+            WorldModelArg::Observation => WorldModelSource::Observation,
+        }
+    }
+}
+
+/// Why a command failed; printed as `error: …` with a non-zero exit.
+#[derive(Debug)]
+pub struct CliError(pub String);
+
+impl fmt::Display for CliError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for CliError {}
+
+impl From<EpisodeError> for CliError {
+    fn from(e: EpisodeError) -> Self {
+        CliError(format!("the episode stopped: {e}"))
+    }
+}
+
+impl From<ctrail_core::sim::SimError> for CliError {
+    fn from(e: ctrail_core::sim::SimError) -> Self {
+        CliError(format!("simulator: {e}"))
+    }
+}
+
+impl From<LlmFault> for CliError {
+    fn from(e: LlmFault) -> Self {
+        CliError(format!("LLM back-end: {e}"))
+    }
+}
+
+/// An I/O error with the path it concerns.
+pub fn io_error(path: &std::path::Path, e: &std::io::Error) -> CliError {
+    CliError(format!("{}: {e}", path.display()))
+}
+
+/// The median of `values` (0 for none).
+#[must_use]
+pub fn median(values: impl IntoIterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => 0.0,
+        _ if n % 2 == 1 => v.get(n / 2).copied().unwrap_or(0.0),
+        _ => {
+            let a = v.get(n / 2 - 1).copied().unwrap_or(0.0);
+            let b = v.get(n / 2).copied().unwrap_or(0.0);
+            (a + b) / 2.0
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn medians() {
+        assert_eq!(median([]), 0.0);
+        assert_eq!(median([3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median([4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert_eq!(median([f64::NAN, 5.0]), 5.0);
+    }
+}

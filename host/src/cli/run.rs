@@ -1,0 +1,403 @@
+//! `ctrail run`: the closed loop of C-TRAIL on the compact simulator with
+//! an LLM (the offline synthetic one by default), a per-step table on
+//! stdout, progress on stderr, and `run.json`, `trajectory.svg` and
+//! `trust.svg` in the output folder.
+
+use super::config::{self, FileConfig, ScenePreset};
+use super::figures::{self, Snapshot};
+use super::{CliError, ScenarioArg, WorldModelArg, io_error, median};
+use clap::Args;
+use ctrail_core::observation::Scenario;
+use ctrail_core::planner::Ablation;
+use ctrail_core::sim::setup::{SceneConfig, spawn_scene};
+use ctrail_core::sim::{RoadNetwork, World};
+use ctrail_host::episode::{EpisodeConfig, EpisodeLog, StepRecord, run_episode};
+use ctrail_host::llm::LlmBackend;
+use ctrail_host::llm::cache::CachedBackend;
+use ctrail_host::llm::openai::{OpenAiBackend, OpenAiConfig};
+use ctrail_host::synthetic::SyntheticLlm;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// `ctrail run` flags. Flags left out take the `--config` file's value,
+/// else the default shown.
+#[derive(Args, Debug, Clone)]
+pub struct RunArgs {
+    /// Scenario [default: highway].
+    #[arg(long, value_enum)]
+    pub scenario: Option<ScenarioArg>,
+    /// Seed of the scene, the planner and the synthetic LLM [default: 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Policy steps at most (1 s each) [default: 10].
+    #[arg(long)]
+    pub steps: Option<u32>,
+    /// `synthetic` (offline, built in) or the base URL of an
+    /// OpenAI-compatible API, e.g. http://127.0.0.1:8765/v1 (API key from
+    /// CTRAIL_API_KEY) [default: synthetic].
+    #[arg(long)]
+    pub llm: Option<String>,
+    /// Model name sent to an HTTP LLM [default: smollm2-135m-instruct].
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Answers M sampled per step [default: 5].
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub samples: Option<u16>,
+    /// TOML file of hyper-parameters (see docs/ctrail.example.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output folder [default: out/run-<scenario>-<seed>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Keep LLM replies in this folder and replay them on later runs.
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// What the search simulates [default: simulator].
+    #[arg(long, value_enum)]
+    pub world_model: Option<WorldModelArg>,
+    /// Longest wait for one step's answers, seconds (HTTP LLM) [default: 30].
+    #[arg(long, value_parser = parse_seconds)]
+    pub deadline: Option<Duration>,
+    /// Most tokens per reply [default: 256].
+    #[arg(long)]
+    pub max_tokens: Option<u32>,
+    /// LLM sampling temperature [default: 0.7].
+    #[arg(long)]
+    pub temperature: Option<f32>,
+}
+
+fn parse_seconds(text: &str) -> Result<Duration, String> {
+    let secs: f64 = text
+        .parse()
+        .map_err(|_| format!("`{text}` is not a number of seconds"))?;
+    if secs.is_finite() && secs > 0.0 && secs < 1e6 {
+        Ok(Duration::from_secs_f64(secs))
+    } else {
+        Err(format!("`{text}`: the deadline must be more than 0 s"))
+    }
+}
+
+/// The episode the flags and the file describe.
+#[must_use]
+pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
+    let e = &file.episode;
+    let defaults = EpisodeConfig::default();
+    let mut scene = match e.scene {
+        Some(ScenePreset::Unseen) => SceneConfig::UNSEEN,
+        Some(ScenePreset::Seen) | None => SceneConfig::SEEN,
+    };
+    scene.lanes = e.lanes.unwrap_or(scene.lanes);
+    scene.vehicles = e.vehicles.unwrap_or(scene.vehicles);
+    scene.density = e.density.unwrap_or(scene.density);
+    let samples = args.samples.unwrap_or(file.core.samples).max(1);
+    let mut core = file.core;
+    core.samples = samples;
+    EpisodeConfig {
+        scenario: args
+            .scenario
+            .or(e.scenario)
+            .map_or(defaults.scenario, Scenario::from),
+        seed: args.seed.or(e.seed).unwrap_or(defaults.seed),
+        steps: args.steps.or(e.steps).unwrap_or(defaults.steps),
+        samples: usize::from(samples),
+        temperature: args
+            .temperature
+            .or(e.temperature)
+            .unwrap_or(defaults.temperature),
+        max_tokens: args
+            .max_tokens
+            .or(e.max_tokens)
+            .unwrap_or(defaults.max_tokens),
+        core,
+        ablation: Ablation {
+            without_trust: e.without_trust,
+            without_dirichlet: e.without_dirichlet,
+            without_adaptive_update: e.without_adaptive_update,
+        },
+        scene,
+        world_model: args
+            .world_model
+            .or(e.world_model)
+            .map_or(defaults.world_model, Into::into),
+    }
+}
+
+/// The HTTP back-end's settings: the file's `[openai]` table under the flags.
+#[must_use]
+pub fn openai_config(
+    url: &str,
+    args: &RunArgs,
+    file: &FileConfig,
+    episode: &EpisodeConfig,
+) -> OpenAiConfig {
+    let mut c = file.openai.clone();
+    c.base_url = url.trim_end_matches('/').to_owned();
+    if let Some(model) = &args.model {
+        c.model = model.clone();
+    }
+    c.max_tokens = episode.max_tokens;
+    c.temperature = episode.temperature;
+    if let Some(deadline) = args.deadline {
+        c.cycle_deadline = deadline;
+        c.request_timeout = c.request_timeout.min(deadline);
+    }
+    c
+}
+
+/// The back-end `--llm` names, with the response cache around it when
+/// `--cache` is given.
+enum Backend {
+    Plain(Box<dyn LlmBackend>),
+    Cached(CachedBackend<Box<dyn LlmBackend>>),
+}
+
+impl Backend {
+    fn as_dyn(&mut self) -> &mut dyn LlmBackend {
+        match self {
+            Backend::Plain(b) => b.as_mut(),
+            Backend::Cached(b) => b,
+        }
+    }
+}
+
+fn backend(
+    args: &RunArgs,
+    file: &FileConfig,
+    episode: &EpisodeConfig,
+) -> Result<Backend, CliError> {
+    let llm = args
+        .llm
+        .as_deref()
+        .or(file.episode.llm.as_deref())
+        .unwrap_or("synthetic");
+    let inner: Box<dyn LlmBackend> = if llm.eq_ignore_ascii_case("synthetic") {
+        let mut c = file.synthetic;
+        if !file.synthetic_seed {
+            c.seed = episode.seed;
+        }
+        Box::new(SyntheticLlm::new(c))
+    } else if llm.starts_with("http://") || llm.starts_with("https://") {
+        Box::new(OpenAiBackend::new(openai_config(llm, args, file, episode))?)
+    } else {
+        return Err(CliError(format!(
+            "--llm `{llm}`: give `synthetic` or the base URL of an OpenAI-compatible API \
+             (http://HOST:PORT/v1)"
+        )));
+    };
+    Ok(match &args.cache {
+        None => Backend::Plain(inner),
+        Some(dir) => {
+            Backend::Cached(CachedBackend::new(inner, dir).map_err(|e| io_error(dir, &e))?)
+        }
+    })
+}
+
+/// The table's header.
+pub const HEADER: &str =
+    "step  action        C_t  c_llm  c_kin    RPA  reward  degraded          LLM ms  faults";
+
+/// One row of the table.
+#[must_use]
+pub fn row(s: &StepRecord) -> String {
+    let t = &s.trust;
+    let rpa = format!("{}/{}", t.rpa.0, t.rpa.1);
+    let degraded = s.plan.degraded.map_or("-", |d| d.name());
+    let mut faults: BTreeMap<&str, usize> = BTreeMap::new();
+    for f in &s.faults {
+        *faults.entry(f.name()).or_default() += 1;
+    }
+    let faults: Vec<String> = faults.iter().map(|(k, n)| format!("{n} {k}")).collect();
+    let mut line = format!(
+        "{:>4}  {:<11} {:>5.3}  {:>5.3}  {:>5.3}  {:>5}  {:>6.3}  {:<16} {:>7.1}  {}",
+        s.step,
+        s.plan.action.name(),
+        t.c_t,
+        t.c_llm,
+        t.c_kin,
+        rpa,
+        s.reward,
+        degraded,
+        s.latency.llm_ms,
+        if faults.is_empty() {
+            "-".to_owned()
+        } else {
+            faults.join(", ")
+        },
+    );
+    if s.crashed {
+        line.push_str("  CRASH");
+    }
+    line
+}
+
+/// The lines after the table: ADE, FDE, success, latency medians.
+#[must_use]
+pub fn summary(log: &EpisodeLog) -> Vec<String> {
+    let metric = |v: Option<f32>| v.map_or("n/a".to_owned(), |v| format!("{v:.3} m"));
+    let mut lines = vec![
+        format!(
+            "ADE      {}  (against the reference driver, SPEC §9)",
+            metric(log.ade)
+        ),
+        format!("FDE      {}", metric(log.fde)),
+        format!(
+            "success  {}",
+            match log.success {
+                Some(true) => "yes",
+                Some(false) => "no",
+                None => "n/a",
+            }
+        ),
+    ];
+    let mut ending = Vec::new();
+    if let Some(s) = log.steps.iter().find(|s| s.crashed) {
+        ending.push(format!("ego crashed at step {}", s.step));
+    }
+    if log.off_road {
+        ending.push("ego left the road".to_owned());
+    }
+    if ending.is_empty() {
+        ending.push("no crash, on the road".to_owned());
+    }
+    lines.push(format!(
+        "ended    {} after {} of {} steps",
+        ending.join(", "),
+        log.steps.len(),
+        log.config.steps
+    ));
+    let mut reasons: BTreeMap<&str, usize> = BTreeMap::new();
+    for d in log.steps.iter().filter_map(|s| s.plan.degraded) {
+        *reasons.entry(d.name()).or_default() += 1;
+    }
+    let reasons: Vec<String> = reasons.iter().map(|(k, n)| format!("{n} {k}")).collect();
+    lines.push(format!(
+        "degraded {} of {} steps{}",
+        log.degraded_steps(),
+        log.steps.len(),
+        if reasons.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", reasons.join(", "))
+        }
+    ));
+    let m = |f: fn(&StepRecord) -> f64| median(log.steps.iter().map(f));
+    lines.push(format!(
+        "latency  medians per step: LLM {:.1} ms, recall {:.2} ms, plan {:.1} ms, update {:.2} ms",
+        m(|s| s.latency.llm_ms),
+        m(|s| s.latency.recall_ms),
+        m(|s| s.latency.plan_ms),
+        m(|s| s.latency.update_ms),
+    ));
+    lines
+}
+
+/// Re-steps the episode's scene with the logged actions, for the figure:
+/// every vehicle's pose before the first step and after each.
+///
+/// # Errors
+/// When the scene cannot be rebuilt or stepped.
+pub fn replay(log: &EpisodeLog) -> Result<(RoadNetwork, Vec<Snapshot>), CliError> {
+    let c = &log.config;
+    let mut world: World = spawn_scene(c.scenario, &c.scene, c.seed)?;
+    let road = world.road().clone();
+    let ego = log.initial.ego.id;
+    let mut snapshots = vec![Snapshot::of(&world, ego, 0)];
+    for s in &log.steps {
+        world.step(s.plan.action)?;
+        snapshots.push(Snapshot::of(&world, ego, s.step + 1));
+    }
+    Ok((road, snapshots))
+}
+
+/// Runs `ctrail run`.
+///
+/// # Errors
+/// When the configuration is wrong, the back-end cannot be set up, the
+/// episode cannot run, or the output cannot be written. A failing LLM is
+/// not an error: its steps run degraded.
+pub fn run(args: &RunArgs) -> Result<(), CliError> {
+    let file = match &args.config {
+        Some(path) => config::load(path)?,
+        None => FileConfig::default(),
+    };
+    let episode = episode_config(args, &file);
+    let mut backend = backend(args, &file, &episode)?;
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "out/run-{}-{}",
+            episode.scenario.name(),
+            episode.seed
+        ))
+    });
+    fs::create_dir_all(&out).map_err(|e| io_error(&out, &e))?;
+
+    println!(
+        "ctrail run: {}, seed {}, {} steps, M = {}, LLM {}, world model {:?}",
+        episode.scenario.name(),
+        episode.seed,
+        episode.steps,
+        episode.samples,
+        backend.as_dyn().name(),
+        episode.world_model
+    );
+    println!("{HEADER}");
+    let bar = ProgressBar::new(u64::from(episode.steps));
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} step {pos}/{len} {bar:32} {elapsed} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_message("waiting for the LLM");
+    let log = run_episode(&episode, backend.as_dyn(), |record| {
+        bar.suspend(|| println!("{}", row(record)));
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    let log = log?;
+    for line in summary(&log) {
+        println!("{line}");
+    }
+    if let Backend::Cached(c) = &backend {
+        let s = c.stats();
+        println!(
+            "cache    {}: {} hits, {} misses",
+            c.dir().display(),
+            s.hits,
+            s.misses
+        );
+    }
+    write_outputs(&out, &log)?;
+    println!(
+        "wrote    {}/{{run.json, trajectory.svg, trust.svg}}",
+        out.display()
+    );
+    Ok(())
+}
+
+fn write_outputs(out: &Path, log: &EpisodeLog) -> Result<(), CliError> {
+    let write = |name: &str, text: &str| -> Result<(), CliError> {
+        let path = out.join(name);
+        fs::write(&path, text).map_err(|e| io_error(&path, &e))
+    };
+    let json = serde_json::to_string_pretty(log).map_err(|e| CliError(format!("run.json: {e}")))?;
+    write("run.json", &json)?;
+    let (road, snapshots) = replay(log)?;
+    if let (Some(last), Some(s)) = (log.steps.last(), snapshots.last().and_then(Snapshot::ego)) {
+        let d = f64::from(last.ego[0]) - s.x;
+        let e = f64::from(last.ego[1]) - s.y;
+        if d.hypot(e) > 1e-3 {
+            eprintln!(
+                "warning: the figure's replay ended {:.3} m from the logged ego; others' paths may be off",
+                d.hypot(e)
+            );
+        }
+    }
+    write(
+        "trajectory.svg",
+        &figures::trajectory(log, &road, &snapshots),
+    )?;
+    write("trust.svg", &figures::trust(log))?;
+    Ok(())
+}

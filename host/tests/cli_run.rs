@@ -1,0 +1,239 @@
+//! `ctrail run` and `ctrail sim` as a user runs them.
+
+// Helpers outside `#[test]` functions fail the test the same way.
+#![allow(clippy::unwrap_used, clippy::indexing_slicing, clippy::panic)]
+
+use ctrail_core::Action;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn ctrail() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ctrail"))
+}
+
+/// A fresh folder under the system's temporary folder, removed on drop.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(name: &str) -> Self {
+        let dir =
+            std::env::temp_dir().join(format!("ctrail-cli-run-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        TempDir(dir)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn text(out: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The table rows: lines that start with a step number and then a word.
+fn rows(stdout: &str) -> Vec<Vec<&str>> {
+    stdout
+        .lines()
+        .map(|l| l.split_whitespace().collect::<Vec<_>>())
+        .filter(|w| w.len() > 2 && w[0].parse::<u32>().is_ok())
+        .collect()
+}
+
+fn assert_svg(path: &Path, element: &str) {
+    let svg = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(svg.starts_with("<svg"), "{}", path.display());
+    assert!(svg.trim_end().ends_with("</svg>"), "{}", path.display());
+    assert!(svg.contains(element), "{}: no {element}", path.display());
+}
+
+fn run_json(dir: &Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("run.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+#[test]
+fn run_with_no_flags_is_offline_and_writes_its_log_and_figures() {
+    let tmp = TempDir::new("default");
+    let out_dir = tmp.0.join("out");
+    let out = ctrail()
+        .arg("run")
+        .arg("--out")
+        .arg(&out_dir)
+        .current_dir(&tmp.0)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(!stderr.contains("warning"), "{stderr}");
+
+    let table = rows(&stdout);
+    assert_eq!(table.len(), 10, "{stdout}");
+    for (k, row) in table.iter().enumerate() {
+        assert_eq!(row[0], k.to_string(), "{stdout}");
+        assert!(Action::from_name(row[1]).is_some(), "{stdout}");
+    }
+    for key in ["ADE ", "FDE ", "success ", "latency "] {
+        assert!(
+            stdout.lines().any(|l| l.starts_with(key)),
+            "no {key}line: {stdout}"
+        );
+    }
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.starts_with("ADE ") && l.contains(" m")),
+        "{stdout}"
+    );
+
+    let log = run_json(&out_dir);
+    let steps = log["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), 10);
+    assert_eq!(log["backend"], "synthetic");
+    for (k, step) in steps.iter().enumerate() {
+        assert_eq!(step["step"], k as u64);
+        assert!(step["prompt"].as_str().unwrap().len() > 100);
+        assert_eq!(step["replies"].as_array().unwrap().len(), 5);
+        assert!(step["trust"]["c_t"].is_number());
+        assert!(step["plan"]["root"].is_array());
+    }
+    assert!(log["ade"].is_number() && log["fde"].is_number());
+    assert_svg(&out_dir.join("trajectory.svg"), "<polygon");
+    assert_svg(&out_dir.join("trust.svg"), "<polyline");
+}
+
+#[test]
+fn run_against_a_dead_server_completes_with_degraded_steps() {
+    let tmp = TempDir::new("dead");
+    let out_dir = tmp.0.join("out");
+    let out = ctrail()
+        .args([
+            "run",
+            "--llm",
+            "http://127.0.0.1:1/v1",
+            "--steps",
+            "2",
+            "--deadline",
+            "1",
+        ])
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    let table = rows(&stdout);
+    assert_eq!(table.len(), 2, "{stdout}");
+    assert!(
+        table.iter().all(|r| r
+            .iter()
+            .any(|w| *w == "no_valid_answer" || *w == "deadline_missed")),
+        "{stdout}"
+    );
+
+    let log = run_json(&out_dir);
+    let steps = log["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), 2);
+    for step in steps {
+        assert!(!step["plan"]["degraded"].is_null(), "{step}");
+        assert!(!step["faults"].as_array().unwrap().is_empty());
+        for reply in step["replies"].as_array().unwrap() {
+            assert!(reply["text"].get("Err").is_some(), "{reply}");
+        }
+    }
+    assert_svg(&out_dir.join("trajectory.svg"), "<polygon");
+    assert_svg(&out_dir.join("trust.svg"), "<polyline");
+}
+
+#[test]
+fn a_config_file_is_read_and_its_typos_are_refused() {
+    let tmp = TempDir::new("config");
+    let good = tmp.0.join("good.toml");
+    std::fs::write(
+        &good,
+        "[search]\nsimulations = 8\n[episode]\nsteps = 3\nscenario = \"merge\"\n",
+    )
+    .unwrap();
+    let out = ctrail()
+        .arg("run")
+        .arg("--config")
+        .arg(&good)
+        .arg("--out")
+        .arg(tmp.0.join("out"))
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stdout.starts_with("ctrail run: merge, seed 0, 3 steps"),
+        "{stdout}"
+    );
+    let log = run_json(&tmp.0.join("out"));
+    assert_eq!(log["config"]["core"]["search"]["simulations"], 8);
+
+    let bad = tmp.0.join("bad.toml");
+    std::fs::write(&bad, "[search]\nsimulaitons = 8\n").unwrap();
+    let out = ctrail()
+        .arg("run")
+        .arg("--config")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    let (_, stderr) = text(&out);
+    assert!(!out.status.success());
+    assert!(stderr.contains("search.simulaitons"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn sim_with_the_reference_driver_writes_a_scene() {
+    let tmp = TempDir::new("sim");
+    let out = ctrail()
+        .args(["sim", "--policy", "idm", "--steps", "5"])
+        .arg("--out")
+        .arg(&tmp.0)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    let table = rows(&stdout);
+    assert!((2..=6).contains(&table.len()), "{stdout}");
+    assert_eq!(table[0][0], "0");
+    assert_svg(&tmp.0.join("scene.svg"), "<polygon");
+}
+
+#[test]
+fn sim_runs_every_scenario_and_policy() {
+    for scenario in ["highway", "merge", "roundabout", "intersection"] {
+        for policy in ["idle", "random", "idm"] {
+            let tmp = TempDir::new(&format!("sim-{scenario}-{policy}"));
+            let out = ctrail()
+                .args([
+                    "sim",
+                    "--scenario",
+                    scenario,
+                    "--policy",
+                    policy,
+                    "--steps",
+                    "4",
+                ])
+                .arg("--out")
+                .arg(&tmp.0)
+                .output()
+                .unwrap();
+            let (stdout, stderr) = text(&out);
+            assert!(
+                out.status.success(),
+                "{scenario} {policy}: {stdout}\n{stderr}"
+            );
+            assert_svg(&tmp.0.join("scene.svg"), "<polygon");
+        }
+    }
+}
