@@ -20,11 +20,11 @@
 
 use ctrail_core::observation::Observation;
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
-use ctrail_core::{Relation, VehicleId};
 use ctrail_core::relation::RelationConfig;
+use ctrail_core::{Relation, VehicleId};
 use ctrail_host::llm::openai::{OpenAiBackend, OpenAiConfig};
-use ctrail_host::prompt::{commonsense_prompt, paper_example};
 use ctrail_host::llm::{LlmAnswer, LlmBackend, LlmRequest};
+use ctrail_host::prompt::{commonsense_prompt, paper_example};
 use std::collections::BTreeMap;
 use std::time::Duration;
 
@@ -43,7 +43,10 @@ fn url() -> Option<String> {
     let url = std::env::var(URL_ENV).ok().filter(|u| !u.trim().is_empty());
     if url.is_none() {
         // CI starts the server (.ci/run); there a missing URL is a failure, not a skip.
-        assert!(std::env::var("CI").as_deref() != Ok("true"), "{URL_ENV} must be set in CI");
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "{URL_ENV} must be set in CI"
+        );
         println!(
             "{URL_ENV} is not set: skipping the SmolLM2 test (start the server with `bash .ci/llm-server.sh start`)"
         );
@@ -64,7 +67,12 @@ fn backend(url: String) -> OpenAiBackend {
     OpenAiBackend::new(config).unwrap()
 }
 
-fn request<'a>(prompt: &'a str, samples: usize, cycle: u64, observation: &'a Observation) -> LlmRequest<'a> {
+fn request<'a>(
+    prompt: &'a str,
+    samples: usize,
+    cycle: u64,
+    observation: &'a Observation,
+) -> LlmRequest<'a> {
     LlmRequest {
         prompt,
         samples,

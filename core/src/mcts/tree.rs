@@ -649,7 +649,7 @@ mod tests {
             report.root.map(|r| r.visits)
         };
         assert!(visits(FirstPlay::OptimisticAtRoot).iter().all(|&n| n >= 1));
-        assert!(visits(FirstPlay::Zero).iter().any(|&n| n == 0));
+        assert!(visits(FirstPlay::Zero).contains(&0));
     }
 
     #[test]
