@@ -1,0 +1,94 @@
+//! End to end with a real LLM: `ctrail run --llm URL` against SmolLM2-135M
+//! served by llama.cpp on 127.0.0.1 (`.ci/llm-server.sh start`, which CI
+//! runs). Real replies must be parsed, their errors classified, trust
+//! computed and a plan made at every step. A 135M model plans badly; trust
+//! is what must catch it.
+
+// Harness helpers outside #[test] fns: a malformed log should fail loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
+
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::process::Command;
+
+const URL_ENV: &str = "CTRAIL_LLM_URL";
+const STEPS: usize = 3;
+
+fn url() -> Option<String> {
+    let url = std::env::var(URL_ENV).ok().filter(|u| !u.trim().is_empty());
+    if url.is_none() {
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "{URL_ENV} must be set in CI");
+        println!("{URL_ENV} is not set: skipping (start the server with `bash .ci/llm-server.sh start`)");
+    }
+    url
+}
+
+/// The class of one logged reply: `fault:<name>`, a reply error, `clean`,
+/// or the action's and the tuples' error classes.
+fn classes(reply: &Value) -> Vec<String> {
+    if let Some(err) = reply["text"].get("Err") {
+        return vec![format!("fault:{}", err["kind"].as_str().unwrap_or("?"))];
+    }
+    let parsed = &reply["parsed"];
+    assert!(!parsed.is_null(), "a reply with text must be parsed: {reply}");
+    if let Some(err) = parsed.get("Err") {
+        return vec![format!("reply:{}", err.as_str().unwrap_or("?"))];
+    }
+    let r = &parsed["Ok"];
+    let mut out = Vec::new();
+    if let Some(e) = r["action"].get("Err") {
+        out.push(format!("action:{}", e.as_str().unwrap_or("?")));
+    }
+    if let Some(e) = r["relations"].get("Err") {
+        out.push(format!("relations:{}", e.as_str().unwrap_or("?")));
+    }
+    for issue in r["issues"].as_array().into_iter().flatten() {
+        out.push(format!("tuple:{}", issue["error"].as_str().unwrap_or("?")));
+    }
+    if out.is_empty() {
+        out.push("clean".to_owned());
+    }
+    out
+}
+
+#[test]
+fn ctrail_run_against_smollm2_parses_classifies_and_plans_every_step() {
+    let Some(url) = url() else { return };
+    let out = std::env::temp_dir().join(format!("ctrail-e2e-{}", std::process::id()));
+    std::fs::create_dir_all(&out).unwrap();
+    // llama.cpp's server answers one request at a time: M = 5 queued
+    // requests need a per-request timeout as long as the cycle's deadline.
+    let config = out.join("ctrail.toml");
+    std::fs::write(&config, "[openai]\nrequest_timeout = 150.0\ncycle_deadline = 150.0\n").unwrap();
+    let status = Command::new(env!("CARGO_BIN_EXE_ctrail"))
+        .args(["run", "--llm", &url, "--steps", &STEPS.to_string(), "--samples", "5", "--max-tokens", "64"])
+        .arg("--config")
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let log: Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let steps = log["steps"].as_array().unwrap();
+    assert!(!steps.is_empty() && steps.len() <= STEPS);
+    let mut tally: BTreeMap<String, usize> = BTreeMap::new();
+    let mut texts = 0;
+    for step in steps {
+        let replies = step["replies"].as_array().unwrap();
+        assert_eq!(replies.len(), 5, "M = 5 answers per cycle");
+        for reply in replies {
+            texts += usize::from(reply["text"].get("Ok").is_some());
+            for class in classes(reply) {
+                *tally.entry(class).or_default() += 1;
+            }
+        }
+        let c_t = step["trust"]["c_t"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&c_t), "C_t {c_t}");
+        assert!(step["plan"]["action"].is_string(), "a plan at every step");
+        assert_eq!(step["plan"]["root"].as_array().unwrap().len(), 5);
+    }
+    println!("SmolLM2 reply classes over {} steps: {tally:?}", steps.len());
+    assert!(texts > 0, "the server gave no reply text at all");
+    std::fs::remove_dir_all(&out).ok();
+}
