@@ -5,7 +5,12 @@
 //! is what must catch it.
 
 // Harness helpers outside #[test] fns: a malformed log should fail loudly.
-#![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::indexing_slicing,
+    clippy::panic
+)]
 
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -17,8 +22,13 @@ const STEPS: usize = 3;
 fn url() -> Option<String> {
     let url = std::env::var(URL_ENV).ok().filter(|u| !u.trim().is_empty());
     if url.is_none() {
-        assert!(std::env::var("CI").as_deref() != Ok("true"), "{URL_ENV} must be set in CI");
-        println!("{URL_ENV} is not set: skipping (start the server with `bash .ci/llm-server.sh start`)");
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "{URL_ENV} must be set in CI"
+        );
+        println!(
+            "{URL_ENV} is not set: skipping (start the server with `bash .ci/llm-server.sh start`)"
+        );
     }
     url
 }
@@ -30,7 +40,10 @@ fn classes(reply: &Value) -> Vec<String> {
         return vec![format!("fault:{}", err["kind"].as_str().unwrap_or("?"))];
     }
     let parsed = &reply["parsed"];
-    assert!(!parsed.is_null(), "a reply with text must be parsed: {reply}");
+    assert!(
+        !parsed.is_null(),
+        "a reply with text must be parsed: {reply}"
+    );
     if let Some(err) = parsed.get("Err") {
         return vec![format!("reply:{}", err.as_str().unwrap_or("?"))];
     }
@@ -59,9 +72,23 @@ fn ctrail_run_against_smollm2_parses_classifies_and_plans_every_step() {
     // llama.cpp's server answers one request at a time: M = 5 queued
     // requests need a per-request timeout as long as the cycle's deadline.
     let config = out.join("ctrail.toml");
-    std::fs::write(&config, "[openai]\nrequest_timeout = 150.0\ncycle_deadline = 150.0\n").unwrap();
+    std::fs::write(
+        &config,
+        "[openai]\nrequest_timeout = 150.0\ncycle_deadline = 150.0\n",
+    )
+    .unwrap();
     let status = Command::new(env!("CARGO_BIN_EXE_ctrail"))
-        .args(["run", "--llm", &url, "--steps", &STEPS.to_string(), "--samples", "5", "--max-tokens", "64"])
+        .args([
+            "run",
+            "--llm",
+            &url,
+            "--steps",
+            &STEPS.to_string(),
+            "--samples",
+            "5",
+            "--max-tokens",
+            "64",
+        ])
         .arg("--config")
         .arg(&config)
         .arg("--out")
@@ -69,7 +96,8 @@ fn ctrail_run_against_smollm2_parses_classifies_and_plans_every_step() {
         .status()
         .unwrap();
     assert!(status.success());
-    let log: Value = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let log: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
     let steps = log["steps"].as_array().unwrap();
     assert!(!steps.is_empty() && steps.len() <= STEPS);
     let mut tally: BTreeMap<String, usize> = BTreeMap::new();
@@ -88,7 +116,10 @@ fn ctrail_run_against_smollm2_parses_classifies_and_plans_every_step() {
         assert!(step["plan"]["action"].is_string(), "a plan at every step");
         assert_eq!(step["plan"]["root"].as_array().unwrap().len(), 5);
     }
-    println!("SmolLM2 reply classes over {} steps: {tally:?}", steps.len());
+    println!(
+        "SmolLM2 reply classes over {} steps: {tally:?}",
+        steps.len()
+    );
     assert!(texts > 0, "the server gave no reply text at all");
     std::fs::remove_dir_all(&out).ok();
 }
