@@ -1,9 +1,11 @@
 //! Human-like drivers: IDM longitudinal control and MOBIL lane changes
 //! (highway-env `vehicle/behavior.py`, `IDMVehicle`).
 
-use super::controller::{MAX_STEERING_ANGLE, follow_road, steering_control};
+use super::controller::{MAX_STEERING_ANGLE, follow_road_local, steering_control_at};
 use super::kinematics::{Control, Driver, Obstacle, Vehicle};
-use super::road::{LaneId, LaneOccupancy, Other, RoadNetwork, neighbour_vehicles_indexed};
+use super::road::{
+    LaneId, LaneOccupancy, Neighbours, Other, Others, RoadNetwork, neighbour_vehicles,
+};
 use super::{Point, Vec2, not_zero};
 use crate::math::{abs, exp, ln, sqrt};
 use serde::{Deserialize, Serialize};
@@ -94,52 +96,72 @@ impl Agent<'_> {
     }
 }
 
-/// What an IDM decision reads: the network, every vehicle and object, the
-/// IDM constants, and whether neighbours are searched on connected lanes.
+/// What an IDM decision reads: the network, every other vehicle and every
+/// object, the IDM constants, and whether neighbours are searched on
+/// connected lanes.
 #[derive(Clone, Copy, Debug)]
 pub struct Scene<'a, const L: usize> {
     /// The road network.
     pub net: &'a RoadNetwork<L>,
-    /// All vehicles, in `road.vehicles` order.
-    pub vehicles: &'a [Vehicle],
+    /// Every vehicle but the deciding one, by `road.vehicles` rank.
+    pub others: Others<'a>,
     /// All static objects, in `road.objects` order.
     pub objects: &'a [Obstacle],
     /// IDM and MOBIL constants.
     pub params: &'a IdmParams,
     /// `neighbour_vehicles_connected_lanes`.
     pub connected: bool,
-    /// Who is on which lane, built from `vehicles` and `objects`.
+    /// Who is on which lane, built from all vehicles and `objects`.
     pub occupancy: &'a LaneOccupancy<L>,
 }
 
 impl<'a, const L: usize> Scene<'a, L> {
     fn agent(&self, o: Option<Other>) -> Option<Agent<'a>> {
         match o? {
-            Other::Vehicle(k) => self.vehicles.get(k).map(Agent::Vehicle),
+            Other::Vehicle(k) => self.others.get(k).map(Agent::Vehicle),
             Other::Object(k) => self.objects.get(k).map(Agent::Object),
         }
     }
 
-    /// `neighbour_vehicles(me, lane)` as agents; `me` is vehicle `k`. With
-    /// them, the front's gap `lane_distance_to` when `lane` is `me`'s own
-    /// lane, which the search already measured (it is exactly the same
-    /// difference of abscissae; not so on connected lanes, whose offsets
-    /// `lane_distance_to` ignores).
-    fn neighbours(
-        &self,
-        k: usize,
-        me: &Vehicle,
-        lane: LaneId,
-    ) -> (Option<Agent<'a>>, Option<Agent<'a>>, Option<f32>) {
-        let n = neighbour_vehicles_indexed(
+    /// `neighbour_vehicles(me, lane)`, from the index when it can answer.
+    /// `s`, when known, is `me`'s abscissa on `lane`.
+    #[inline(always)]
+    fn search(&self, me: &Vehicle, lane: LaneId, s: Option<f32>) -> Neighbours {
+        if !self.connected {
+            if let Some(found) = self.occupancy.own(self.others.me(), lane) {
+                return found;
+            }
+            let s = s.or_else(|| {
+                self.net
+                    .lane(lane)
+                    .map(|l| l.local_coordinates(me.point()).0)
+            });
+            if let Some(found) = s.and_then(|s| self.occupancy.query(self.others.me(), lane, s)) {
+                return found;
+            }
+        }
+        neighbour_vehicles(
             self.net,
-            self.occupancy,
-            self.vehicles,
+            self.others,
+            me.point(),
             self.objects,
-            k,
             lane,
             self.connected,
-        );
+        )
+    }
+
+    /// `neighbour_vehicles(me, lane)` as agents. With them, the front's gap
+    /// `lane_distance_to` when `lane` is `me`'s own lane, which the search
+    /// already measured (it is exactly the same difference of abscissae;
+    /// not so on connected lanes, whose offsets `lane_distance_to` ignores).
+    #[inline(always)]
+    fn neighbours(
+        &self,
+        me: &Vehicle,
+        lane: LaneId,
+        s: Option<f32>,
+    ) -> (Option<Agent<'a>>, Option<Agent<'a>>, Option<f32>) {
+        let n = self.search(me, lane, s);
         let gap = match n.front {
             Some((_, sf)) if lane == me.lane && !self.connected => Some(sf - n.s),
             _ => None,
@@ -184,6 +206,7 @@ impl<'a, const L: usize> Scene<'a, L> {
 
     /// [`Scene::acceleration`] given the front's `lane_distance_to` when
     /// already known.
+    #[inline(always)]
     fn acceleration_with_gap(
         &self,
         delta: f32,
@@ -202,7 +225,14 @@ impl<'a, const L: usize> Scene<'a, L> {
         let ratio = ego.speed.max(0.0) / abs(not_zero(target));
         // ratio^delta as exp(delta ln ratio): libm's correctly rounded powf
         // costs several times more, for a difference far below 1e-6 here.
-        let mut acc = p.comfort_acc_max * (1.0 - exp(delta * ln(ratio)));
+        // At ratio 1 (a vehicle at its target speed: every IDM vehicle at
+        // spawn, and many after) that is exactly exp(0) = 1.
+        let power = if ratio == 1.0 {
+            1.0
+        } else {
+            exp(delta * ln(ratio))
+        };
+        let mut acc = p.comfort_acc_max * (1.0 - power);
         if let Some(front) = front {
             let d = gap.unwrap_or_else(|| self.lane_distance(ego, front.point()));
             let g = self.desired_gap(ego, front) / not_zero(d);
@@ -211,30 +241,41 @@ impl<'a, const L: usize> Scene<'a, L> {
         acc
     }
 
-    /// `IDMVehicle.act()` for vehicle `k`, whose state `me` (a copy, so
-    /// the others stay readable) receives the new targets, timer and
-    /// command. A crashed vehicle keeps its command.
-    pub fn idm_act(&self, k: usize, me: &mut Vehicle) {
+    /// `IDMVehicle.act()` for the deciding vehicle `me`, which receives
+    /// the new targets, timer and command. A crashed vehicle keeps its
+    /// command.
+    pub fn idm_act(&self, me: &mut Vehicle) {
         let Driver::Idm(state) = me.driver else {
             return;
         };
         if me.crashed {
             return;
         }
-        follow_road(me, self.net);
+        // The target lane's local coordinates serve `follow_road`, the
+        // steering and, when it is the current lane, the neighbour search.
+        let followed = me.target_lane;
+        let mut on_target = follow_road_local(me, self.net);
         if state.enable_lane_change {
-            self.change_lane_policy(k, me);
+            self.change_lane_policy(me);
+        }
+        if me.target_lane != followed {
+            on_target = None;
         }
         let steering = self
             .net
             .lane(me.target_lane)
-            .map_or(0.0, |l| steering_control(me, l))
+            .map_or(0.0, |l| {
+                let at = on_target.unwrap_or_else(|| l.local_coordinates(me.point()));
+                steering_control_at(me, l, at)
+            })
             .clamp(-MAX_STEERING_ANGLE, MAX_STEERING_ANGLE);
         let delta = state.delta;
-        let (front, _, gap) = self.neighbours(k, me, me.lane);
+        let s = on_target.filter(|_| me.lane == me.target_lane).map(|c| c.0);
+        let (front, _, gap) = self.neighbours(me, me.lane, s);
         let mut acc = self.acceleration_with_gap(delta, Some(Agent::Vehicle(me)), front, gap);
         if me.lane != me.target_lane {
-            let (front, _, gap) = self.neighbours(k, me, me.target_lane);
+            let s = on_target.map(|c| c.0);
+            let (front, _, gap) = self.neighbours(me, me.target_lane, s);
             acc = acc.min(self.acceleration_with_gap(delta, Some(Agent::Vehicle(me)), front, gap));
         }
         let acc_max = self.params.acc_max;
@@ -249,15 +290,15 @@ impl<'a, const L: usize> Scene<'a, L> {
     /// ahead; otherwise, once the timer passed `LANE_CHANGE_DELAY`, reset
     /// it and take each side lane (left, then right) that is reachable and
     /// that MOBIL approves, while moving at 1 m/s or more.
-    fn change_lane_policy(&self, k: usize, me: &mut Vehicle) {
+    fn change_lane_policy(&self, me: &mut Vehicle) {
         let net = self.net;
         if me.lane != me.target_lane {
             let (Some(li), Some(ti)) = (net.index(me.lane), net.index(me.target_lane)) else {
                 return;
             };
             if li.same_road(&ti) {
-                for (j, v) in self.vehicles.iter().enumerate() {
-                    if j != k && v.lane != me.target_lane && v.target_lane == me.target_lane {
+                for (_, v) in self.others.iter() {
+                    if v.lane != me.target_lane && v.target_lane == me.target_lane {
                         let d = self.lane_distance(me, v.point());
                         let d_star = self.desired_gap(me, Agent::Vehicle(v));
                         if 0.0 < d && d < d_star {
@@ -287,7 +328,7 @@ impl<'a, const L: usize> Scene<'a, L> {
             if abs(me.speed) < 1.0 {
                 continue;
             }
-            if self.mobil(k, me, side) {
+            if self.mobil(me, side) {
                 me.target_lane = side;
             }
         }
@@ -298,19 +339,19 @@ impl<'a, const L: usize> Scene<'a, L> {
     /// route that fixes the lane, only towards it and only if safe for
     /// oneself; otherwise only for an acceleration gain (politeness-weighted
     /// with the followers') of at least `LANE_CHANGE_MIN_ACC_GAIN`.
-    fn mobil(&self, k: usize, me: &Vehicle, lane: LaneId) -> bool {
+    fn mobil(&self, me: &Vehicle, lane: LaneId) -> bool {
         let Driver::Idm(state) = me.driver else {
             return false;
         };
         let p = self.params;
         let delta = state.delta;
         let this = Some(Agent::Vehicle(me));
-        let (new_preceding, new_following, _) = self.neighbours(k, me, lane);
+        let (new_preceding, new_following, _) = self.neighbours(me, lane, None);
         let new_following_pred_a = self.acceleration(delta, new_following, this);
         if new_following_pred_a < -p.lane_change_max_braking_imposed {
             return false;
         }
-        let (old_preceding, old_following, old_gap) = self.neighbours(k, me, me.lane);
+        let (old_preceding, old_following, old_gap) = self.neighbours(me, me.lane, None);
         let self_pred_a = self.acceleration(delta, this, new_preceding);
         let route_lane = me.route.first().and_then(|s| s.id);
         if let Some(route_id) = route_lane {

@@ -77,11 +77,18 @@ pub fn diagonal(length: f32, width: f32) -> f32 {
 /// over `dt`.
 #[must_use]
 pub fn is_colliding(a: &Body, b: &Body, dt: f32) -> Contact {
+    is_colliding_from(a, &a.corners(), b, dt)
+}
+
+/// [`is_colliding`] given `a`'s corners, which one body tested against
+/// several computes once.
+#[must_use]
+pub fn is_colliding_from(a: &Body, a_corners: &[Vec2; 4], b: &Body, dt: f32) -> Contact {
     if (b.position - a.position).norm() > (a.diagonal() + b.diagonal()) / 2.0 + a.speed * dt {
         return Contact::default();
     }
     polygons_intersecting(
-        &a.corners(),
+        a_corners,
         &b.corners(),
         a.velocity() * dt,
         b.velocity() * dt,

@@ -132,12 +132,18 @@ pub fn round_half_even(x: f32) -> f32 {
 /// clipped to `±MAX_STEERING_ANGLE`).
 #[must_use]
 pub fn steering_control(v: &Vehicle, target: &Lane) -> f32 {
-    let (s, r) = target.local_coordinates(v.point());
+    steering_control_at(v, target, target.local_coordinates(v.point()))
+}
+
+/// [`steering_control`] given `v`'s local coordinates `(s, r)` on `target`.
+#[inline(always)]
+#[must_use]
+pub fn steering_control_at(v: &Vehicle, target: &Lane, (s, r): (f32, f32)) -> f32 {
     let s_next = s + v.speed * TAU_PURSUIT;
     let future_heading = target.heading_at(s_next);
     let lateral_speed_command = -KP_LATERAL * r;
     let speed = not_zero(v.speed);
-    let heading_command = asin((lateral_speed_command / speed).clamp(-1.0, 1.0));
+    let heading_command = odd_at_zero((lateral_speed_command / speed).clamp(-1.0, 1.0), asin);
     let heading_ref = future_heading + heading_command.clamp(-FRAC_PI_4, FRAC_PI_4);
     let heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - v.heading);
     // slip = asin(u), steering = atan(2 tan(slip)), with tan(asin(u)) =
@@ -145,8 +151,16 @@ pub fn steering_control(v: &Vehicle, target: &Lane) -> f32 {
     // saturation: in f32, asin(1) rounds *above* π/2, where tan is hugely
     // negative, whereas highway-env's f64 asin(1) lies below π/2.
     let u = (LENGTH / 2.0 / speed * heading_rate_command).clamp(-1.0, 1.0);
-    let steering = atan(2.0 * u / sqrt(1.0 - u * u));
+    let steering = odd_at_zero(2.0 * u / sqrt(1.0 - u * u), atan);
     steering.clamp(-MAX_STEERING_ANGLE, MAX_STEERING_ANGLE)
+}
+
+/// `f(x)` for an odd `f` with `f(±0) = ±0` (`asin`, `atan`), without the
+/// call at `±0`: a vehicle keeping the centre of a straight lane steers by
+/// exactly zero, and most of them do, most of the time.
+#[inline]
+fn odd_at_zero(x: f32, f: impl Fn(f32) -> f32) -> f32 {
+    if x == 0.0 { x } else { f(x) }
 }
 
 /// `ControlledVehicle.speed_control`: `KP_A * (target_speed - speed)` (m/s²).
@@ -159,22 +173,45 @@ pub fn speed_control(v: &Vehicle, target_speed: f32) -> f32 {
 /// `ControlledVehicle.follow_road`: past the end of the target lane, the
 /// target becomes the next lane (along the route, if any).
 pub fn follow_road<const L: usize>(v: &mut Vehicle, net: &RoadNetwork<L>) {
-    if net
-        .lane(v.target_lane)
-        .is_some_and(|l| l.after_end(v.point()))
-    {
-        let at = v.point();
-        v.target_lane = net.next_lane(v.target_lane, &mut v.route, at);
+    let _ = follow_road_local(v, net);
+}
+
+/// [`follow_road`], returning `v`'s local coordinates on its target lane
+/// when that lane stayed the same (`None` when it changed or is unknown).
+#[inline]
+pub fn follow_road_local<const L: usize>(
+    v: &mut Vehicle,
+    net: &RoadNetwork<L>,
+) -> Option<(f32, f32)> {
+    let lane = net.lane(v.target_lane)?;
+    let at = lane.local_coordinates(v.point());
+    if lane.after_end_local(at.0) && change_to_next_lane(v, net) {
+        return None;
     }
+    Some(at)
+}
+
+/// The lane change of `follow_road`, once the target lane is finished:
+/// whether the target lane changed.
+#[cold]
+#[inline(never)]
+fn change_to_next_lane<const L: usize>(v: &mut Vehicle, net: &RoadNetwork<L>) -> bool {
+    let p = v.point();
+    let next = net.next_lane(v.target_lane, &mut v.route, p);
+    let changed = next != v.target_lane;
+    v.target_lane = next;
+    changed
 }
 
 /// `ControlledVehicle.act()` without a meta-action: follow the road, then
 /// the steering and speed commands for the current targets.
 pub fn controlled_act<const L: usize>(v: &mut Vehicle, net: &RoadNetwork<L>) {
-    follow_road(v, net);
-    let steering = net
-        .lane(v.target_lane)
-        .map_or(0.0, |l| steering_control(v, l));
+    let followed = v.target_lane;
+    let on_target = follow_road_local(v, net).filter(|_| v.target_lane == followed);
+    let steering = net.lane(v.target_lane).map_or(0.0, |l| {
+        let at = on_target.unwrap_or_else(|| l.local_coordinates(v.point()));
+        steering_control_at(v, l, at)
+    });
     v.action = Control {
         steering: steering.clamp(-MAX_STEERING_ANGLE, MAX_STEERING_ANGLE),
         acceleration: speed_control(v, v.target_speed),

@@ -329,7 +329,13 @@ impl Lane {
     /// Whether `p` is past the end of the lane, less half a vehicle (`after_end`).
     #[must_use]
     pub fn after_end(&self, p: impl Into<Point>) -> bool {
-        let (s, _) = self.local_coordinates(p);
+        self.after_end_local(self.local_coordinates(p).0)
+    }
+
+    /// [`Lane::after_end`] of the abscissa `s` (m).
+    #[inline]
+    #[must_use]
+    pub fn after_end_local(&self, s: f32) -> bool {
         s > self.length() - VEHICLE_LENGTH / 2.0
     }
 

@@ -130,9 +130,24 @@ impl Route {
 }
 
 /// The lanes of a road network, at most `L` of them (`RoadNetwork`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, PartialEq, Serialize, Deserialize)]
 pub struct RoadNetwork<const L: usize = 32> {
     lanes: heapless::Vec<(LaneIndex, Lane), L>,
+}
+
+impl<const L: usize> Clone for RoadNetwork<L> {
+    fn clone(&self) -> Self {
+        Self {
+            lanes: self.lanes.clone(),
+        }
+    }
+
+    /// Copies the occupied slots in place.
+    fn clone_from(&mut self, source: &Self) {
+        self.lanes.clear();
+        // Same capacity on both sides: the copy always fits.
+        let _ = self.lanes.extend_from_slice(&source.lanes);
+    }
 }
 
 impl<const L: usize> Default for RoadNetwork<L> {
@@ -514,10 +529,66 @@ pub struct Neighbours {
     pub s: f32,
 }
 
+/// Every vehicle but one, by rank in the world's list: what a deciding
+/// vehicle reads while the world hands that vehicle itself out mutably,
+/// so that `Road.act` needs no copy of it.
+#[derive(Clone, Copy, Debug)]
+pub struct Others<'a> {
+    before: &'a [Vehicle],
+    after: &'a [Vehicle],
+}
+
+impl<'a> Others<'a> {
+    /// The vehicles around rank `before.len()`: those listed before it and
+    /// those after it.
+    #[must_use]
+    pub fn around(before: &'a [Vehicle], after: &'a [Vehicle]) -> Self {
+        Self { before, after }
+    }
+
+    /// `vehicles` without rank `me`.
+    #[must_use]
+    pub fn without(vehicles: &'a [Vehicle], me: usize) -> Self {
+        Self {
+            before: vehicles.get(..me).unwrap_or(vehicles),
+            after: vehicles.get(me + 1..).unwrap_or(&[]),
+        }
+    }
+
+    /// The rank of the vehicle left out.
+    #[inline]
+    #[must_use]
+    pub fn me(&self) -> usize {
+        self.before.len()
+    }
+
+    /// Vehicle `k`, `None` for the one left out.
+    #[inline]
+    #[must_use]
+    pub fn get(&self, k: usize) -> Option<&'a Vehicle> {
+        match k.checked_sub(self.before.len()) {
+            None => self.before.get(k),
+            Some(0) => None,
+            Some(d) => self.after.get(d - 1),
+        }
+    }
+
+    /// `(rank, vehicle)` in list order.
+    pub fn iter(&self) -> impl Iterator<Item = (usize, &'a Vehicle)> + 'a {
+        let skip = self.before.len() + 1;
+        self.before.iter().enumerate().chain(
+            self.after
+                .iter()
+                .enumerate()
+                .map(move |(j, v)| (j + skip, v)),
+        )
+    }
+}
+
 /// `Road.neighbour_vehicles`: the vehicle (or object) just ahead of and
-/// just behind `me` on lane `lane`, projecting `me` onto it. Candidates
-/// are every other vehicle, then every object, that lies on that lane
-/// with a 1 m margin (with `connected`, also on the next and previous
+/// just behind the vehicle at `at` on lane `lane`, projecting it onto that
+/// lane. Candidates are the `others`, then every object, that lie on that
+/// lane with a 1 m margin (with `connected`, also on the next and previous
 /// lanes of the same rank, shifted by their lengths). Ahead means
 /// `s ≤ s_other`, the smallest such `s_other`, the last candidate winning
 /// a tie; behind means `s_other < s`, the largest, the first winning.
@@ -525,22 +596,20 @@ pub struct Neighbours {
 #[inline(never)]
 pub fn neighbour_vehicles<const L: usize>(
     net: &RoadNetwork<L>,
-    vehicles: &[Vehicle],
+    others: Others<'_>,
+    at: Point,
     objects: &[Obstacle],
-    me: usize,
     lane: LaneId,
     connected: bool,
 ) -> Neighbours {
-    let (Some(lane_ref), Some(li), Some(me_v)) =
-        (net.lane(lane), net.index(lane), vehicles.get(me))
-    else {
+    let (Some(lane_ref), Some(li)) = (net.lane(lane), net.index(lane)) else {
         return Neighbours {
             front: None,
             rear: None,
             s: f32::NAN,
         };
     };
-    let s = lane_ref.local_coordinates(me_v.point()).0;
+    let s = lane_ref.local_coordinates(at).0;
     let mut front: Option<(Other, f32)> = None;
     let mut rear: Option<(Other, f32)> = None;
 
@@ -569,10 +638,8 @@ pub fn neighbour_vehicles<const L: usize>(
             break;
         }
     };
-    for (k, v) in vehicles.iter().enumerate() {
-        if k != me {
-            consider(Other::Vehicle(k), v.point());
-        }
+    for (k, v) in others.iter() {
+        consider(Other::Vehicle(k), v.point());
     }
     for (k, o) in objects.iter().enumerate() {
         consider(Other::Object(k), o.position.into());
@@ -588,12 +655,173 @@ pub const OCCUPANCY_CAPACITY: usize = 256;
 /// with the index; beyond, it searches each vehicle's closest lane apart.
 const MAX_FUSED: usize = 64;
 
+/// A member's tag: a vehicle's rank, or `OBJECT` plus an object's rank.
+const OBJECT: u16 = 0x100;
+/// No member.
+const NOBODY: u16 = u16::MAX;
+/// No lane yet in [`Closest`].
+const NO_LANE: u8 = u8::MAX;
+
+/// `on_lane(margin = 1)` of a lane of `width` and `length` from local
+/// coordinates, as [`Lane::on_lane_local`] but without short-circuits,
+/// which would branch on every comparison.
+#[inline(always)]
+fn on_lane_margin(width: f32, length: f32, s: f32, r: f32) -> bool {
+    (crate::math::abs(r) <= width / 2.0 + 1.0)
+        & (-VEHICLE_LENGTH <= s)
+        & (s < length + VEHICLE_LENGTH)
+}
+
+/// One step of `get_closest_lane_index`: `best` (distance, lane) after
+/// lane `id`, at local coordinates `(s, r)` from a body of `heading`, of
+/// `length` and heading `heading_at(s)` ([`Lane::distance_with_heading`];
+/// the first minimum wins, as `np.argmin`). `cheap`: `heading_at` costs
+/// nothing, so every distance is compared without a branch on the
+/// outcome; otherwise, as every term of the distance is non-negative,
+/// `|r| >= best` rules the lane out before its heading is computed.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn closer(
+    best: Option<(f32, u8)>,
+    id: u8,
+    s: f32,
+    r: f32,
+    heading: f32,
+    length: f32,
+    heading_at: impl Fn(f32) -> f32,
+    cheap: bool,
+) -> Option<(f32, u8)> {
+    use crate::math::{abs, wrap_to_pi};
+    let distance = || {
+        let angle = abs(wrap_to_pi(heading - heading_at(s)));
+        abs(r) + (s - length).max(0.0) + (0.0 - s).max(0.0) + angle
+    };
+    Some(match best {
+        None => (distance(), id),
+        Some((bd, bl)) if cheap => {
+            let d = distance();
+            let better = d < bd;
+            (if better { d } else { bd }, if better { id } else { bl })
+        }
+        Some((bd, bl)) => {
+            if abs(r) < bd {
+                let d = distance();
+                if d < bd { (d, id) } else { (bd, bl) }
+            } else {
+                (bd, bl)
+            }
+        }
+    })
+}
+
+/// Notes membership `m` as number `found` of `list` when `on`, without a
+/// branch on it: which lanes a body is on is unpredictable from one body
+/// to the next. Returns the new count; a full list makes the index
+/// incomplete.
+#[inline(always)]
+fn record(
+    list: &mut [Membership],
+    complete: &mut bool,
+    found: usize,
+    on: bool,
+    m: Membership,
+) -> usize {
+    if let Some(slot) = list.get_mut(found) {
+        *slot = m;
+        found + usize::from(on)
+    } else {
+        *complete &= !on;
+        found
+    }
+}
+
+/// [`crate::math::wrap_to_pi`], its rare out-of-range half kept out of
+/// line so that the index's inner loop keeps its values in registers.
+#[inline(always)]
+fn wrap(x: f32) -> f32 {
+    use core::f32::consts::PI;
+    #[cold]
+    #[inline(never)]
+    fn far(x: f32) -> f32 {
+        crate::math::wrap_to_pi(x)
+    }
+    if (-PI..PI).contains(&x) { x } else { far(x) }
+}
+
+/// Vehicles per chunk of [`LaneOccupancy::index_straight`].
+const CHUNK: usize = 16;
+
+/// The compensated positions and headings of up to [`CHUNK`] vehicles,
+/// one array per quantity.
+#[derive(Clone, Copy, Default)]
+struct Chunk {
+    x: [f32; CHUNK],
+    y: [f32; CHUNK],
+    carry_x: [f32; CHUNK],
+    carry_y: [f32; CHUNK],
+    heading: [f32; CHUNK],
+}
+
+impl Chunk {
+    fn set(&mut self, i: usize, v: &Vehicle) {
+        let slots = (
+            self.x.get_mut(i),
+            self.y.get_mut(i),
+            self.carry_x.get_mut(i),
+            self.carry_y.get_mut(i),
+            self.heading.get_mut(i),
+        );
+        if let (Some(x), Some(y), Some(cx), Some(cy), Some(h)) = slots {
+            (*x, *y) = (v.position.x, v.position.y);
+            (*cx, *cy) = (v.position_carry.x, v.position_carry.y);
+            *h = v.heading;
+        }
+    }
+
+    /// Local coordinates `(s, r)` on straight lane `f` (as
+    /// `StraightLane.local_coordinates` of the compensated points) and the
+    /// heading relative to the lane, not yet wrapped.
+    #[inline(always)]
+    fn on(&self, f: &Flat) -> ([f32; CHUNK], [f32; CHUNK], [f32; CHUNK]) {
+        let mut s = [0.0f32; CHUNK];
+        let mut r = [0.0f32; CHUNK];
+        let mut w = [0.0f32; CHUNK];
+        let points = self
+            .x
+            .iter()
+            .zip(&self.y)
+            .zip(self.carry_x.iter().zip(&self.carry_y));
+        for ((s, r), ((&x, &y), (&cx, &cy))) in s.iter_mut().zip(r.iter_mut()).zip(points) {
+            let (dx, dy) = ((x - f.start.x) - cx, (y - f.start.y) - cy);
+            *s = dx * f.direction.x + dy * f.direction.y;
+            *r = dx * f.lateral.x + dy * f.lateral.y;
+        }
+        for (w, &h) in w.iter_mut().zip(&self.heading) {
+            *w = h - f.heading;
+        }
+        (s, r, w)
+    }
+}
+
+/// A straight lane's geometry as the index reads it.
 #[derive(Clone, Copy, Debug, Default)]
-struct Member {
-    /// Rank among vehicles, or among objects when `object`.
-    rank: u8,
-    object: bool,
-    /// Abscissa on the lane (m).
+struct Flat {
+    start: Vec2,
+    direction: Vec2,
+    lateral: Vec2,
+    length: f32,
+    heading: f32,
+    /// Half the width plus `on_lane`'s 1 m margin.
+    half_width: f32,
+    /// `length + VEHICLE_LENGTH`, the end of `on_lane`.
+    end: f32,
+}
+
+/// A body on a lane: the first pass of [`LaneOccupancy`]'s index.
+#[derive(Clone, Copy, Debug, Default)]
+struct Membership {
+    lane: u8,
+    who: u16,
     s: f32,
 }
 
@@ -605,16 +833,52 @@ struct Member {
 /// order `Road.neighbour_vehicles` does, so ties break identically.
 #[derive(Clone, Debug)]
 pub struct LaneOccupancy<const L: usize> {
-    members: heapless::Vec<Member, OCCUPANCY_CAPACITY>,
+    /// Members' abscissae (m), lane after lane.
+    s: [f32; OCCUPANCY_CAPACITY],
+    /// Members' tags, in step with `s`.
+    who: [u16; OCCUPANCY_CAPACITY],
+    len: usize,
+    /// Each lane's members, `s[a..b]`.
     range: [(u16, u16); L],
+    /// Memberships as found, body by body (scratch of the index).
+    found: [Membership; OCCUPANCY_CAPACITY],
+    /// The lanes' geometry when they are all straight (scratch of the index).
+    flat: [Flat; L],
+    /// Each vehicle's neighbours on its current lane, found once per frame
+    /// (`lane == NO_LANE` when it is not on it, or beyond `MAX_FUSED` vehicles).
+    own: [Own; MAX_FUSED],
     complete: bool,
+}
+
+/// A vehicle's neighbours on its own lane, as member tags (`NOBODY` for
+/// none) and abscissae.
+#[derive(Clone, Copy, Debug)]
+struct Own {
+    lane: u8,
+    s: f32,
+    front: (u16, f32),
+    rear: (u16, f32),
+}
+
+impl Own {
+    const NONE: Self = Self {
+        lane: NO_LANE,
+        s: 0.0,
+        front: (NOBODY, 0.0),
+        rear: (NOBODY, 0.0),
+    };
 }
 
 impl<const L: usize> Default for LaneOccupancy<L> {
     fn default() -> Self {
         Self {
-            members: heapless::Vec::new(),
+            s: [0.0; OCCUPANCY_CAPACITY],
+            who: [NOBODY; OCCUPANCY_CAPACITY],
+            len: 0,
             range: [(0, 0); L],
+            found: [Membership::default(); OCCUPANCY_CAPACITY],
+            flat: [Flat::default(); L],
+            own: [Own::NONE; MAX_FUSED],
             complete: false,
         }
     }
@@ -626,6 +890,7 @@ impl<const L: usize> LaneOccupancy<L> {
     pub fn build(net: &RoadNetwork<L>, vehicles: &[Vehicle], objects: &[Obstacle]) -> Self {
         let mut occ = Self::default();
         occ.index(net, vehicles, objects, None);
+        occ.locate(net, vehicles);
         occ
     }
 
@@ -634,187 +899,451 @@ impl<const L: usize> LaneOccupancy<L> {
     /// [`RoadNetwork::closest_lane`]). Both need every vehicle's local
     /// coordinates on every lane, so they share one pass.
     pub fn update(&mut self, net: &RoadNetwork<L>, vehicles: &mut [Vehicle], objects: &[Obstacle]) {
-        let mut best: [Option<(f32, LaneId)>; MAX_FUSED] = [None; MAX_FUSED];
         if vehicles.len() > MAX_FUSED {
             for v in vehicles.iter_mut() {
-                if let Some(l) = net.closest_lane(v.position, v.heading) {
+                if let Some(l) = net.closest_lane(v.point(), v.heading) {
                     v.lane = l;
                 }
             }
             self.index(net, vehicles, objects, None);
+            self.locate(net, vehicles);
             return;
         }
-        self.index(net, vehicles, objects, Some(&mut best));
-        for (v, b) in vehicles.iter_mut().zip(best) {
-            if let Some((_, l)) = b {
-                v.lane = l;
+        let mut closest = [NO_LANE; MAX_FUSED];
+        self.index(net, vehicles, objects, Some(&mut closest));
+        for (v, &l) in vehicles.iter_mut().zip(closest.iter()) {
+            if l != NO_LANE {
+                v.lane = LaneId(l);
+            }
+        }
+        self.locate(net, vehicles);
+    }
+
+    /// Finds each vehicle's neighbours on its current lane: in a lane's
+    /// sorted members they are next to it, unless abscissae tie.
+    fn locate(&mut self, net: &RoadNetwork<L>, vehicles: &[Vehicle]) {
+        let mut lane_of = [NO_LANE; MAX_FUSED];
+        for (l, v) in lane_of.iter_mut().zip(vehicles) {
+            *l = v.lane.0;
+        }
+        for o in self.own.iter_mut().take(vehicles.len()) {
+            o.lane = NO_LANE;
+        }
+        let lanes = self.range.iter().take(net.lanes.len());
+        for (k, &(a, b)) in (0u8..).zip(lanes) {
+            let range = usize::from(a)..usize::from(b);
+            let (Some(ss), Some(ww)) = (self.s.get(range.clone()), self.who.get(range)) else {
+                continue;
+            };
+            let mut ties = false;
+            for (x, y) in ss.iter().zip(ss.iter().skip(1)) {
+                ties |= x == y;
+            }
+            let mut previous = (NOBODY, 0.0f32);
+            for (p, (&sv, &w)) in ss.iter().zip(ww).enumerate() {
+                let here = (w, sv);
+                let own = lane_of.get(usize::from(w)) == Some(&k);
+                if let (true, Some(slot)) = (own, self.own.get_mut(usize::from(w))) {
+                    let (front, rear) = if ties {
+                        let (f, r) = around(ss, p, sv);
+                        let member = |i: usize| match (ww.get(i), ss.get(i)) {
+                            (Some(&w), Some(&s)) => (w, s),
+                            _ => (NOBODY, 0.0),
+                        };
+                        (
+                            f.map_or((NOBODY, 0.0), member),
+                            r.map_or((NOBODY, 0.0), member),
+                        )
+                    } else {
+                        let next = match (ww.get(p + 1), ss.get(p + 1)) {
+                            (Some(&w), Some(&s)) => (w, s),
+                            _ => (NOBODY, 0.0),
+                        };
+                        (next, previous)
+                    };
+                    *slot = Own {
+                        lane: k,
+                        s: sv,
+                        front,
+                        rear,
+                    };
+                }
+                previous = here;
             }
         }
     }
 
+    /// `neighbour_vehicles` of vehicle `me` on its own lane `lane` as found
+    /// by the last index, or `None` when it is not a member of that lane.
+    #[must_use]
+    pub fn own(&self, me: usize, lane: LaneId) -> Option<Neighbours> {
+        let own = self
+            .own
+            .get(me)
+            .filter(|o| o.lane == lane.0 && self.complete)?;
+        let found = |(w, s): (u16, f32)| (w != NOBODY).then(|| decode((w, s)));
+        Some(Neighbours {
+            front: found(own.front),
+            rear: found(own.rear),
+            s: own.s,
+        })
+    }
+
+    /// Finds every body's lanes (and, into `closest`, each vehicle's
+    /// closest lane), then groups the memberships by lane, each lane's in
+    /// body order, and sorts each lane's by abscissa.
     fn index(
         &mut self,
         net: &RoadNetwork<L>,
         vehicles: &[Vehicle],
         objects: &[Obstacle],
-        mut best: Option<&mut [Option<(f32, LaneId)>; MAX_FUSED]>,
+        mut closest: Option<&mut [u8; MAX_FUSED]>,
     ) {
-        self.members.clear();
-        self.complete =
-            vehicles.len() < usize::from(u8::MAX) && objects.len() < usize::from(u8::MAX);
-        for (k, (_, lane)) in net.lanes.iter().enumerate() {
-            let start = self.members.len();
-            let id = LaneId(u8::try_from(k).unwrap_or(u8::MAX));
-            let best = best.as_deref_mut();
-            // One monomorphic loop per shape: straight lanes (all of the
-            // highway) get their two dot products inlined.
-            match &lane.shape {
-                LaneShape::Straight(sl) => {
-                    let heading = sl.heading;
-                    self.scan(
-                        lane,
-                        id,
-                        vehicles,
-                        objects,
-                        best,
-                        |p| sl.local_coordinates(p),
-                        |_| heading,
-                    );
-                }
-                _ => self.scan(
-                    lane,
-                    id,
-                    vehicles,
-                    objects,
-                    best,
-                    |p| lane.local_coordinates(p),
-                    |s| lane.heading_at(s),
-                ),
+        self.len = 0;
+        self.complete = vehicles.len() < usize::from(u8::MAX)
+            && objects.len() < usize::from(u8::MAX)
+            && net.lanes.len() <= L;
+        let mut found = 0usize;
+        let straight = self.flatten(net);
+        if straight {
+            found = self.index_straight(vehicles, closest.as_deref_mut(), net.lanes.len());
+        }
+        for (rank, v) in vehicles.iter().enumerate().filter(|_| !straight) {
+            let p = v.point();
+            let who = u16::try_from(rank).unwrap_or(NOBODY);
+            // `get_closest_lane_index`: the first minimum of
+            // `distance_with_heading` wins, as `np.argmin`.
+            let mut best: Option<(f32, u8)> = None;
+            let fuse = closest.is_some();
+            for (k, (_, lane)) in net.lanes.iter().enumerate() {
+                let id = u8::try_from(k).unwrap_or(NO_LANE);
+                // One inlined body per shape: straight lanes (all of the
+                // highway) get their dot products and constant heading inline.
+                let (on, sv) = match &lane.shape {
+                    LaneShape::Straight(sl) => {
+                        let (sv, rv) = sl.local_coordinates(p);
+                        if fuse {
+                            best = closer(
+                                best,
+                                id,
+                                sv,
+                                rv,
+                                v.heading,
+                                sl.length,
+                                |_| sl.heading,
+                                true,
+                            );
+                        }
+                        (on_lane_margin(lane.width, sl.length, sv, rv), sv)
+                    }
+                    _ => {
+                        let (sv, rv) = lane.local_coordinates(p);
+                        if fuse {
+                            let heading_at = |s| lane.heading_at(s);
+                            best = closer(
+                                best,
+                                id,
+                                sv,
+                                rv,
+                                v.heading,
+                                lane.length(),
+                                heading_at,
+                                false,
+                            );
+                        }
+                        (on_lane_margin(lane.width, lane.length(), sv, rv), sv)
+                    }
+                };
+                found = self.record(found, on, id, who, sv);
             }
-            if let Some(range) = self.range.get_mut(k) {
-                *range = (
-                    u16::try_from(start).unwrap_or(u16::MAX),
-                    u16::try_from(self.members.len()).unwrap_or(u16::MAX),
-                );
+            if let (Some(c), Some((_, l))) =
+                (closest.as_deref_mut().and_then(|c| c.get_mut(rank)), best)
+            {
+                *c = l;
+            }
+        }
+        for (rank, o) in objects.iter().enumerate() {
+            let who = OBJECT | u16::try_from(rank).unwrap_or(0xFF);
+            for (k, (_, lane)) in net.lanes.iter().enumerate() {
+                let (sv, rv) = lane.local_coordinates(o.position);
+                let id = u8::try_from(k).unwrap_or(NO_LANE);
+                let on = on_lane_margin(lane.width, lane.length(), sv, rv);
+                found = self.record(found, on, id, who, sv);
+            }
+        }
+        self.group(net.lanes.len(), found);
+    }
+
+    /// Copies the lanes' geometry into `flat` when every lane is straight.
+    fn flatten(&mut self, net: &RoadNetwork<L>) -> bool {
+        for (f, (_, lane)) in self.flat.iter_mut().zip(net.lanes.iter()) {
+            let LaneShape::Straight(sl) = &lane.shape else {
+                return false;
+            };
+            *f = Flat {
+                start: sl.start,
+                direction: sl.direction,
+                lateral: sl.direction_lateral,
+                length: sl.length,
+                heading: sl.heading,
+                half_width: lane.width / 2.0 + 1.0,
+                end: sl.length + VEHICLE_LENGTH,
+            };
+        }
+        net.lanes.len() <= L
+    }
+
+    /// The vehicles' part of [`LaneOccupancy::index`] on a network of
+    /// `lanes` straight lanes, from `flat`. Vehicles go by chunks of
+    /// [`CHUNK`], their state gathered into arrays, so that the geometry of
+    /// a chunk on a lane compiles to vector instructions (the same IEEE
+    /// operations in the same order, element by element).
+    #[inline(never)]
+    fn index_straight(
+        &mut self,
+        vehicles: &[Vehicle],
+        mut closest: Option<&mut [u8; MAX_FUSED]>,
+        lanes: usize,
+    ) -> usize {
+        use crate::math::abs;
+        let flat = self.flat.get(..lanes).unwrap_or(&[]);
+        let (list, complete) = (&mut self.found, &mut self.complete);
+        let mut found = 0usize;
+        for (c, chunk) in vehicles.chunks(CHUNK).enumerate() {
+            let first = c * CHUNK;
+            let mut at = Chunk::default();
+            for (i, v) in chunk.iter().enumerate() {
+                at.set(i, v);
+            }
+            let mut best_d = [0.0f32; CHUNK];
+            let mut best_lane = [0u8; CHUNK];
+            for (k, f) in flat.iter().enumerate() {
+                let id = u8::try_from(k).unwrap_or(NO_LANE);
+                let (s, r, w) = at.on(f);
+                // `distance_with_heading`: `|r| + max(s - length, 0) +
+                // max(-s, 0) + |angle|`. The maxima are written as
+                // selections, which vectorise; they differ from `f32::max`
+                // only in the sign of a zero, which no sum or comparison
+                // of these non-negative distances can tell.
+                let positive = |x: f32| if x > 0.0 { x } else { 0.0 };
+                let mut d = [0.0f32; CHUNK];
+                let mut wrapped = false;
+                for (((d, &s), &r), &w) in d.iter_mut().zip(&s).zip(&r).zip(&w) {
+                    *d = abs(r) + positive(s - f.length) + positive(0.0 - s) + abs(w);
+                    wrapped |= !(-core::f32::consts::PI..core::f32::consts::PI).contains(&w);
+                }
+                // An angle out of [-π, π) is wrapped first (rarely needed).
+                if wrapped {
+                    for (((d, &s), &r), &w) in d.iter_mut().zip(&s).zip(&r).zip(&w) {
+                        let angle = abs(wrap(w));
+                        *d = abs(r) + positive(s - f.length) + positive(0.0 - s) + angle;
+                    }
+                }
+                // The first minimum wins, as `np.argmin`.
+                if k == 0 {
+                    best_d = d;
+                    best_lane = [id; CHUNK];
+                } else {
+                    for ((bd, bl), &d) in best_d.iter_mut().zip(best_lane.iter_mut()).zip(&d) {
+                        let better = d < *bd;
+                        *bd = if better { d } else { *bd };
+                        *bl = if better { id } else { *bl };
+                    }
+                }
+                // `on_lane(margin = 1)`.
+                let mut on = [false; CHUNK];
+                for ((on, &s), &r) in on.iter_mut().zip(&s).zip(&r) {
+                    *on = (abs(r) <= f.half_width) & (-VEHICLE_LENGTH <= s) & (s < f.end);
+                }
+                for (i, (&on, &s)) in on.iter().zip(&s).enumerate().take(chunk.len()) {
+                    let who = u16::try_from(first + i).unwrap_or(NOBODY);
+                    found = record(list, complete, found, on, Membership { lane: id, who, s });
+                }
+            }
+            if let Some(closest) = closest.as_deref_mut() {
+                let slots = closest.iter_mut().skip(first).take(chunk.len());
+                for (slot, &l) in slots.zip(&best_lane) {
+                    *slot = if flat.is_empty() { NO_LANE } else { l };
+                }
+            }
+        }
+        found
+    }
+
+    /// [`record`] into this index.
+    #[inline(always)]
+    fn record(&mut self, found: usize, on: bool, lane: u8, who: u16, s: f32) -> usize {
+        record(
+            &mut self.found,
+            &mut self.complete,
+            found,
+            on,
+            Membership { lane, who, s },
+        )
+    }
+
+    /// Groups the first `found` memberships by lane (a stable counting
+    /// sort, so each lane's stay in body order), then sorts each lane's by
+    /// abscissa.
+    fn group(&mut self, lanes: usize, found: usize) {
+        let found = self.found.get(..found).unwrap_or(&[]);
+        let mut next = [0u16; L];
+        for m in found {
+            if let Some(c) = next.get_mut(usize::from(m.lane)) {
+                *c += 1;
+            }
+        }
+        let mut start = 0u16;
+        for (range, c) in self.range.iter_mut().zip(next.iter_mut()).take(lanes) {
+            let count = *c;
+            *range = (start, start + count);
+            *c = start;
+            start += count;
+        }
+        for m in found {
+            if let Some(c) = next.get_mut(usize::from(m.lane)) {
+                let at = usize::from(*c);
+                if let (Some(s), Some(w)) = (self.s.get_mut(at), self.who.get_mut(at)) {
+                    *s = m.s;
+                    *w = m.who;
+                }
+                *c += 1;
+            }
+        }
+        self.len = usize::from(start);
+        for k in 0..lanes {
+            if let Some(&(a, b)) = self.range.get(k) {
+                self.sort(usize::from(a), usize::from(b));
             }
         }
     }
 
-    /// Adds the members of one lane and updates each vehicle's closest lane.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn scan(
-        &mut self,
-        lane: &Lane,
-        id: LaneId,
-        vehicles: &[Vehicle],
-        objects: &[Obstacle],
-        mut best: Option<&mut [Option<(f32, LaneId)>; MAX_FUSED]>,
-        coords: impl Fn(Point) -> (f32, f32),
-        heading_at: impl Fn(f32) -> f32,
-    ) {
-        let length = lane.length();
-        let half_width = lane.width / 2.0 + 1.0;
-        for (rank, v) in vehicles.iter().enumerate() {
-            let (sv, rv) = coords(v.point());
-            if let Some(b) = best.as_deref_mut().and_then(|b| b.get_mut(rank)) {
-                // `distance_with_heading`; the first minimum wins, as `np.argmin`.
-                // Every term is non-negative, so `|r|` alone can rule a lane out.
-                if b.is_none_or(|(bd, _)| crate::math::abs(rv) < bd) {
-                    let angle =
-                        crate::math::abs(crate::math::wrap_to_pi(v.heading - heading_at(sv)));
-                    let d =
-                        crate::math::abs(rv) + (sv - length).max(0.0) + (0.0 - sv).max(0.0) + angle;
-                    if b.is_none_or(|(bd, _)| d < bd) {
-                        *b = Some((d, id));
-                    }
+    /// Sorts the members in `a..b` by abscissa, stably, so members of
+    /// equal abscissa stay in body order. Bodies keep their order along a
+    /// lane from frame to frame, and highway-env spawns each ahead of the
+    /// previous, so this insertion sort does little work.
+    fn sort(&mut self, a: usize, b: usize) {
+        let (Some(s), Some(w)) = (self.s.get_mut(a..b), self.who.get_mut(a..b)) else {
+            return;
+        };
+        for i in 1..s.len() {
+            let mut j = i;
+            while let (Some(&x), Some(&y)) = (s.get(j.wrapping_sub(1)), s.get(j)) {
+                if x <= y {
+                    break;
                 }
-            }
-            // `on_lane(margin = 1)`.
-            if crate::math::abs(rv) <= half_width
-                && -VEHICLE_LENGTH <= sv
-                && sv < length + VEHICLE_LENGTH
-            {
-                let m = Member {
-                    rank: u8::try_from(rank).unwrap_or(u8::MAX),
-                    object: false,
-                    s: sv,
-                };
-                self.complete &= self.members.push(m).is_ok();
-            }
-        }
-        for (rank, o) in objects.iter().enumerate() {
-            let (sv, rv) = coords(o.position.into());
-            if lane.on_lane_local(sv, rv, 1.0) {
-                let m = Member {
-                    rank: u8::try_from(rank).unwrap_or(u8::MAX),
-                    object: true,
-                    s: sv,
-                };
-                self.complete &= self.members.push(m).is_ok();
+                s.swap(j - 1, j);
+                w.swap(j - 1, j);
+                j -= 1;
             }
         }
     }
 
     /// `neighbour_vehicles` of vehicle `me` (whose abscissa on `lane` is
     /// `s`) from the index, or `None` when the index cannot answer.
-    fn query(&self, me: usize, lane: LaneId, s: f32) -> Option<Neighbours> {
-        if !self.complete {
+    ///
+    /// Members are sorted by abscissa, ties in body order, so the front is
+    /// the last of the first run at or after `s` and the rear the first of
+    /// the last run before it. `me`'s own membership, if any, has exactly
+    /// the abscissa `s` (the same arithmetic), hence sits in the first run
+    /// and is skipped there; the rare other cases are left to the scan.
+    #[must_use]
+    pub fn query(&self, me: usize, lane: LaneId, s: f32) -> Option<Neighbours> {
+        if !self.complete || s.is_nan() {
             return None;
         }
         let &(a, b) = self.range.get(usize::from(lane.0))?;
-        let members = self.members.get(usize::from(a)..usize::from(b))?;
-        // ±∞ sentinels are exact here: member abscissae are finite.
-        let (mut front, mut s_front) = (None, f32::INFINITY);
-        let (mut rear, mut s_rear) = (None, f32::NEG_INFINITY);
-        for m in members {
-            if !m.object && usize::from(m.rank) == me {
-                continue;
-            }
-            let sv = m.s;
-            if s <= sv && sv <= s_front {
-                (front, s_front) = (Some(m), sv);
-            }
-            if sv < s && sv > s_rear {
-                (rear, s_rear) = (Some(m), sv);
-            }
+        let range = usize::from(a)..usize::from(b);
+        let (ss, ww) = (self.s.get(range.clone())?, self.who.get(range)?);
+        // A complete index has fewer than 255 vehicles, so `me` fits.
+        let me = u16::try_from(me).unwrap_or(NOBODY);
+        let split = ss.partition_point(|&sv| sv < s);
+        let mut front = None;
+        let mut first = split;
+        while ww.get(first) == Some(&me) {
+            first += 1;
         }
-        let who = |m: &Member| {
-            let o = if m.object {
-                Other::Object(usize::from(m.rank))
-            } else {
-                Other::Vehicle(usize::from(m.rank))
-            };
-            (o, m.s)
-        };
+        if let (Some(&sf), Some(&wf)) = (ss.get(first), ww.get(first)) {
+            let mut last = (wf, sf);
+            for (&sv, &w) in ss.iter().zip(ww).skip(first + 1) {
+                if sv != sf {
+                    break;
+                }
+                if w != me {
+                    last = (w, sv);
+                }
+            }
+            front = Some(last);
+        }
+        let mut rear = None;
+        if let Some(&sr) = split.checked_sub(1).and_then(|k| ss.get(k)) {
+            let run = ss
+                .get(..split)?
+                .iter()
+                .rev()
+                .take_while(|&&sv| sv == sr)
+                .count();
+            let wr = *ww.get(split - run)?;
+            if wr == me {
+                return None;
+            }
+            rear = Some((wr, sr));
+        }
         Some(Neighbours {
-            front: front.map(who),
-            rear: rear.map(who),
+            front: front.map(decode),
+            rear: rear.map(decode),
             s,
         })
     }
 }
 
-/// [`neighbour_vehicles`] answered from a [`LaneOccupancy`] of the same
-/// bodies when it can (no connected lanes, index complete), else by the
-/// full scan.
-#[must_use]
-pub fn neighbour_vehicles_indexed<const L: usize>(
-    net: &RoadNetwork<L>,
-    occupancy: &LaneOccupancy<L>,
-    vehicles: &[Vehicle],
-    objects: &[Obstacle],
-    me: usize,
-    lane: LaneId,
-    connected: bool,
-) -> Neighbours {
-    if !connected
-        && let (Some(l), Some(v)) = (net.lane(lane), vehicles.get(me))
-        && let Some(found) = occupancy.query(me, lane, l.local_coordinates(v.point()).0)
-    {
-        return found;
+/// The neighbours of member `p` at abscissa `s` among a lane's members
+/// sorted by abscissa `ss`: the front is the last other member of `p`'s run
+/// of equal abscissae, else the last of the next run; the rear is the first
+/// of the previous run (`Road.neighbour_vehicles`' tie rules).
+fn around(ss: &[f32], p: usize, s: f32) -> (Option<usize>, Option<usize>) {
+    let at = |i: usize| ss.get(i).copied().unwrap_or(f32::NAN);
+    // The run of abscissa `s` around `p`: `[lo, hi)`.
+    let mut hi = p + 1;
+    while at(hi) == s {
+        hi += 1;
     }
-    neighbour_vehicles(net, vehicles, objects, me, lane, connected)
+    let mut lo = p;
+    while lo > 0 && at(lo - 1) == s {
+        lo -= 1;
+    }
+    let front = if hi > p + 1 {
+        Some(hi - 1)
+    } else if lo < p {
+        Some(p - 1)
+    } else if hi < ss.len() {
+        let v = at(hi);
+        let mut f = hi;
+        while at(f + 1) == v {
+            f += 1;
+        }
+        Some(f)
+    } else {
+        None
+    };
+    let rear = lo.checked_sub(1).map(|mut r| {
+        let v = at(r);
+        while r > 0 && at(r - 1) == v {
+            r -= 1;
+        }
+        r
+    });
+    (front, rear)
+}
+
+/// A member's tag and abscissa as a search result.
+fn decode((w, s): (u16, f32)) -> (Other, f32) {
+    let o = if w & OBJECT != 0 {
+        Other::Object(usize::from(w & !OBJECT))
+    } else {
+        Other::Vehicle(usize::from(w))
+    };
+    (o, s)
 }
 
 /// The extra lanes of `neighbour_vehicles_connected_lanes`: for every road

@@ -10,14 +10,14 @@
 //! (`Road.step`).
 
 use super::behavior::{IdmParams, Scene};
-use super::collision::{Body, diagonal, is_colliding};
+use super::collision::{Body, diagonal, is_colliding, is_colliding_from};
 use super::controller::{TargetSpeeds, apply_meta_action, controlled_act};
 use super::kinematics::{
     Driver, IdmState, LENGTH, MdpState, OBSTACLE_SIZE, Obstacle, Vehicle, WIDTH,
 };
 use super::regulation::Regulation;
 use super::reward::{self, Rules};
-use super::road::{LaneIndex, LaneOccupancy, RoadNetwork, Route};
+use super::road::{LaneIndex, LaneOccupancy, Others, RoadNetwork, Route};
 use super::{SimError, Vec2};
 use serde::{Deserialize, Serialize};
 
@@ -111,8 +111,10 @@ pub struct StepOutcome {
 
 /// The world: road network, up to `N` vehicles (the ego among them), up
 /// to [`MAX_OBJECTS`] obstacles, the clock, and the scenario's reward rules.
-/// Cloning copies only the occupied slots.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// [`Clone::clone_from`] forks a world by copying only its occupied slots,
+/// in place; a returned [`Clone::clone`] is built apart and moved, all its
+/// capacity with it (`size_of`, see the `memory_cost` test).
+#[derive(Debug, PartialEq, Serialize, Deserialize)]
 pub struct World<const N: usize = 32, const L: usize = 32> {
     config: SimConfig,
     road: RoadNetwork<L>,
@@ -126,6 +128,39 @@ pub struct World<const N: usize = 32, const L: usize = 32> {
     rules: Rules,
     /// Right-of-way rules, on a `RegulatedRoad` (intersection-v0).
     regulation: Option<Regulation>,
+}
+
+impl<const N: usize, const L: usize> Clone for World<N, L> {
+    fn clone(&self) -> Self {
+        Self {
+            config: self.config,
+            road: self.road.clone(),
+            vehicles: self.vehicles.clone(),
+            objects: self.objects.clone(),
+            ego: self.ego,
+            time: self.time,
+            frames: self.frames,
+            rules: self.rules,
+            regulation: self.regulation,
+        }
+    }
+
+    /// Forks `source` into `self`, copying only the occupied slots: a search
+    /// that keeps one scratch world per simulation forks it this way.
+    fn clone_from(&mut self, source: &Self) {
+        self.config = source.config;
+        self.road.clone_from(&source.road);
+        self.vehicles.clear();
+        // Same capacity on both sides: the copy always fits.
+        let _ = self.vehicles.extend_from_slice(&source.vehicles);
+        self.objects.clear();
+        let _ = self.objects.extend_from_slice(&source.objects);
+        self.ego = source.ego;
+        self.time = source.time;
+        self.frames = source.frames;
+        self.rules = source.rules;
+        self.regulation = source.regulation;
+    }
 }
 
 impl<const N: usize, const L: usize> World<N, L> {
@@ -368,28 +403,29 @@ impl<const N: usize, const L: usize> World<N, L> {
         self.frames = self.frames.wrapping_add(1);
     }
 
-    /// `Road.act()`: each vehicle decides in list order.
+    /// `Road.act()`: each vehicle decides in list order, seeing the others
+    /// as they are, decisions of this frame included.
     fn act(&mut self, occupancy: &LaneOccupancy<L>) {
         for k in 0..self.vehicles.len() {
-            let Some(mut me) = self.vehicles.get(k).copied() else {
+            let Some((before, rest)) = self.vehicles.split_at_mut_checked(k) else {
+                continue;
+            };
+            let Some((me, after)) = rest.split_first_mut() else {
                 continue;
             };
             match me.driver {
-                Driver::Mdp(_) => controlled_act(&mut me, &self.road),
+                Driver::Mdp(_) => controlled_act(me, &self.road),
                 Driver::Idm(_) => {
                     let scene = Scene {
                         net: &self.road,
-                        vehicles: &self.vehicles,
+                        others: Others::around(before, after),
                         objects: &self.objects,
                         params: &self.config.idm,
                         connected: self.config.neighbour_vehicles_connected_lanes,
                         occupancy,
                     };
-                    scene.idm_act(k, &mut me);
+                    scene.idm_act(me);
                 }
-            }
-            if let Some(slot) = self.vehicles.get_mut(k) {
-                *slot = me;
             }
         }
     }
@@ -401,74 +437,72 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// actual overlap marks both crashed.
     ///
     /// A sweep over the vehicles sorted by `x` first drops the pairs too far
-    /// apart along `x` to pass even the circle pre-check; the rest run in
-    /// highway-env's order, so the outcome is the same as testing all pairs.
+    /// apart along `x` to pass even the circle pre-check, noting each
+    /// vehicle's remaining partners as bits; the pairs then run in
+    /// highway-env's order, so the outcome is the same as testing all pairs
+    /// (which beyond 64 vehicles it does).
     fn collide(&mut self, dt: f32) {
-        const MAX_CANDIDATES: usize = 128;
         let n = self.vehicles.len();
-        let vmax = self.vehicles.iter().fold(0.0f32, |m, v| m.max(v.speed));
+        let mut by_x = [(0.0f32, 0u8); N];
+        let mut vmax = 0.0f32;
+        for ((e, k), v) in by_x.iter_mut().zip(0u8..).zip(self.vehicles.iter()) {
+            *e = (v.position.x, k);
+            vmax = vmax.max(v.speed);
+        }
         // Pre-check radius for two vehicles: (d_a + d_b)/2 + a.speed dt, plus
         // slack for the compensated positions' carry.
         let reach = diagonal(LENGTH, WIDTH) + vmax * dt + 0.01;
-        let mut order = [0u16; N];
-        for (k, o) in order.iter_mut().enumerate().take(n) {
-            *o = u16::try_from(k).unwrap_or(u16::MAX);
-        }
-        let order = order.get_mut(..n).unwrap_or(&mut []);
-        let x = |k: u16| {
-            self.vehicles
-                .get(usize::from(k))
-                .map_or(0.0, |v| v.position.x)
-        };
-        // Insertion sort: vehicles are mostly listed in x order already
-        // (highway-env spawns each ahead of the previous), so this is ~linear.
-        for i in 1..order.len() {
-            let mut j = i;
-            while j > 0 {
-                let (Some(&a), Some(&b)) = (order.get(j - 1), order.get(j)) else {
-                    break;
-                };
-                if x(a) <= x(b) {
-                    break;
-                }
-                order.swap(j - 1, j);
-                j -= 1;
-            }
-        }
-        let mut pairs: heapless::Vec<(u16, u16), MAX_CANDIDATES> = heapless::Vec::new();
-        let mut complete = true;
-        for (p, &a) in order.iter().enumerate() {
-            for &b in order.iter().skip(p + 1) {
-                if x(b) - x(a) > reach {
-                    break;
-                }
-                if pairs.push((a.min(b), a.max(b))).is_err() {
-                    complete = false;
+        let mut partners = [0u64; N];
+        let swept = n <= 64;
+        if swept {
+            let by_x = by_x.get_mut(..n).unwrap_or(&mut []);
+            // Insertion sort: vehicles are mostly listed in x order already
+            // (highway-env spawns each ahead of the previous), so this is ~linear.
+            for i in 1..by_x.len() {
+                let mut j = i;
+                while let (Some(&(xa, _)), Some(&(xb, _))) =
+                    (by_x.get(j.wrapping_sub(1)), by_x.get(j))
+                {
+                    if xa <= xb {
+                        break;
+                    }
+                    by_x.swap(j - 1, j);
+                    j -= 1;
                 }
             }
+            let mut rest = &*by_x;
+            while let Some((&(xa, a), after)) = rest.split_first() {
+                for &(xb, b) in after {
+                    if xb - xa > reach {
+                        break;
+                    }
+                    if let Some(m) = partners.get_mut(usize::from(a.min(b))) {
+                        *m |= 1u64 << a.max(b);
+                    }
+                }
+                rest = after;
+            }
         }
-        if !complete {
-            pairs.clear();
-        }
-        pairs.sort_unstable();
-        let mut next = pairs.iter().peekable();
         for i in 0..n {
+            let mut m = partners.get(i).copied().unwrap_or(0);
+            if swept && m == 0 && self.objects.is_empty() {
+                continue;
+            }
             let (head, tail) = self.vehicles.split_at_mut(i + 1);
             let Some(a) = head.last_mut() else { continue };
             let a_body = vehicle_body(a, Vec2::default());
-            if complete {
-                while let Some(&&(pi, pj)) = next.peek() {
-                    if usize::from(pi) != i {
-                        break;
-                    }
-                    next.next();
-                    if let Some(b) = tail.get_mut(usize::from(pj) - i - 1) {
-                        vehicle_pair(a, &a_body, b, dt);
+            let a_corners = a_body.corners();
+            if swept {
+                while m != 0 {
+                    let j = m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    if let Some(b) = tail.get_mut(j.wrapping_sub(i + 1)) {
+                        vehicle_pair(a, &a_body, &a_corners, b, dt);
                     }
                 }
             } else {
                 for b in tail.iter_mut() {
-                    vehicle_pair(a, &a_body, b, dt);
+                    vehicle_pair(a, &a_body, &a_corners, b, dt);
                 }
             }
             for o in &mut self.objects {
@@ -507,9 +541,10 @@ fn vehicle_body(v: &Vehicle, at: Vec2) -> Body {
     }
 }
 
-/// `a.handle_collisions(b)` for two vehicles.
-fn vehicle_pair(a: &mut Vehicle, a_body: &Body, b: &mut Vehicle, dt: f32) {
-    let c = is_colliding(a_body, &vehicle_body(b, b.offset_from(a)), dt);
+/// `a.handle_collisions(b)` for two vehicles, `a`'s rectangle and its
+/// corners already placed.
+fn vehicle_pair(a: &mut Vehicle, a_body: &Body, a_corners: &[Vec2; 4], b: &mut Vehicle, dt: f32) {
+    let c = is_colliding_from(a_body, a_corners, &vehicle_body(b, b.offset_from(a)), dt);
     if c.will_intersect {
         a.impact = Some(c.translation * 0.5);
         b.impact = Some(c.translation * -0.5);
@@ -561,6 +596,8 @@ mod tests {
         assert_eq!(core::mem::size_of::<Vehicle>(), 136);
         assert_eq!(core::mem::size_of::<World>(), 6928);
         assert_eq!(core::mem::size_of::<World<16, 8>>(), 3024);
+        // The lane index `World::step` keeps on its stack for one step.
+        assert_eq!(core::mem::size_of::<LaneOccupancy<32>>(), 6544);
     }
 
     #[test]
