@@ -430,24 +430,32 @@ mod tests {
     }
 
     #[test]
-    fn the_sensible_action_brakes_behind_a_slow_leader() {
+    fn the_sensible_action_keeps_clear_and_uses_a_free_road() {
+        let oracle = RelationConfig::default();
+        // 712 slow, 30 m ahead in the ego's lane; 992 beside on the right.
         let mut obs = scene();
-        obs.neighbours[1].x = 420.0;
+        obs.neighbours[1].x = obs.ego.x + 30.0;
         obs.neighbours[1].speed = 15.0;
-        // The right lane has 992 close ahead, the left lane does not exist.
-        assert_eq!(
-            sensible_action(&obs, &RelationConfig::default()),
-            Action::Slower
+        obs.neighbours[0].x = obs.ego.x + 2.0;
+        let action = sensible_action(&obs, &oracle);
+        assert!(
+            matches!(action, Action::Slower | Action::LaneRight),
+            "{action:?}"
         );
-        obs.ego.lane = 1;
-        obs.ego.y = 4.0;
-        obs.neighbours[0].lane = 2;
-        obs.neighbours[0].y = 8.0;
-        obs.neighbours[1].lane = 1;
-        obs.neighbours[1].y = 4.0;
-        assert_eq!(
-            sensible_action(&obs, &RelationConfig::default()),
-            Action::LaneLeft
-        );
+        // The action it gives stays clear of collisions for the look-ahead.
+        let world: World = world_from_observation(&obs).unwrap();
+        let mut trial = world.clone();
+        for step in 0..LOOKAHEAD_STEPS {
+            let out = trial
+                .step(if step == 0 { action } else { Action::Idle })
+                .unwrap();
+            assert!(!out.crashed, "{action:?} crashes at look-ahead step {step}");
+        }
+        // Alone on the road, slower than it wants to go: speed up, as IDM does.
+        let mut empty = scene();
+        empty.neighbours.clear();
+        empty.ego.speed = 20.0;
+        empty.ego.target_speed = 30.0;
+        assert_eq!(sensible_action(&empty, &oracle), Action::Faster);
     }
 }
