@@ -645,3 +645,75 @@ fn a_choice_without_text_is_malformed_and_counted() {
     assert_eq!(cycle.faults.len(), 1);
     assert!(matches!(cycle.faults[0], LlmFault::Malformed(_)));
 }
+
+/// Every fault above, met by the whole loop: each cycle still yields a
+/// legal plan, flagged degraded, and the run log records the fault.
+#[test]
+fn the_closed_loop_degrades_on_every_fault_and_logs_it() {
+    use ctrail_host::episode::{EpisodeConfig, run_episode};
+    type Script = fn(usize, &Value) -> Reply;
+    let slow: Script =
+        |_, _| Reply::ok(chat(&["Action: IDLE".to_owned()])).after(Duration::from_secs(2));
+    let error_500: Script = |_, _| Reply::status(500);
+    let error_429: Script = |_, _| Reply::status(429);
+    let truncated: Script = |_, _| {
+        Reply::ok(
+            br#"{"choices":[{"index":0,"message":{"role":"assistant","content":"Act"#.to_vec(),
+        )
+    };
+    let no_choices: Script = |_, _| Reply::ok(br#"{"choices":[]}"#.to_vec());
+    let cases: [(&str, Option<Script>); 6] = [
+        ("slower than the deadline", Some(slow)),
+        ("500", Some(error_500)),
+        ("429", Some(error_429)),
+        ("truncated JSON", Some(truncated)),
+        ("empty choices", Some(no_choices)),
+        ("connection refused", None),
+    ];
+    for (name, script) in cases {
+        let server = script.map(Server::start);
+        let url = server
+            .as_ref()
+            .map_or_else(|| format!("http://{}/v1", unused_port()), Server::url);
+        let mut config = config(url);
+        config.cycle_deadline = Duration::from_millis(600);
+        config.request_timeout = Duration::from_millis(600);
+        let mut llm = backend(config);
+        let episode = EpisodeConfig {
+            steps: 2,
+            ..EpisodeConfig::default()
+        };
+        let log = run_episode(&episode, &mut llm, |_| {}).unwrap();
+        assert!(!log.steps.is_empty(), "{name}");
+        for step in &log.steps {
+            assert!(
+                step.plan.degraded.is_some(),
+                "{name}: step {} not degraded",
+                step.step
+            );
+            assert!(
+                !step.faults.is_empty(),
+                "{name}: step {} logged no fault",
+                step.step
+            );
+            assert_eq!(
+                step.plan.root.iter().map(|r| r.visits).sum::<u32>(),
+                50,
+                "{name}"
+            );
+        }
+        let json = serde_json::to_string(&log).unwrap();
+        assert!(
+            json.contains("\"faults\":[{"),
+            "{name}: the run log records the faults"
+        );
+    }
+}
+
+/// A port on 127.0.0.1 that nothing listens on (bound, then released).
+fn unused_port() -> SocketAddr {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+}
