@@ -12,26 +12,13 @@
     clippy::panic
 )]
 
+mod common;
+
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::process::Command;
 
-const URL_ENV: &str = "CTRAIL_LLM_URL";
 const STEPS: usize = 3;
-
-fn url() -> Option<String> {
-    let url = std::env::var(URL_ENV).ok().filter(|u| !u.trim().is_empty());
-    if url.is_none() {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "{URL_ENV} must be set in CI"
-        );
-        println!(
-            "{URL_ENV} is not set: skipping (start the server with `bash .ci/llm-server.sh start`)"
-        );
-    }
-    url
-}
 
 /// The class of one logged reply: `fault:<name>`, a reply error, `clean`,
 /// or the action's and the tuples' error classes.
@@ -66,7 +53,7 @@ fn classes(reply: &Value) -> Vec<String> {
 
 #[test]
 fn ctrail_run_against_smollm2_parses_classifies_and_plans_every_step() {
-    let Some(url) = url() else { return };
+    let Some(url) = common::llm_url() else { return };
     let out = std::env::temp_dir().join(format!("ctrail-e2e-{}", std::process::id()));
     std::fs::create_dir_all(&out).unwrap();
     // llama.cpp's server answers one request at a time: M = 5 queued

@@ -18,6 +18,8 @@
 // these in `#[test]` functions only, not in their helpers).
 #![allow(clippy::unwrap_used, clippy::indexing_slicing)]
 
+mod common;
+
 use ctrail_core::observation::Observation;
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
 use ctrail_core::relation::RelationConfig;
@@ -28,7 +30,6 @@ use ctrail_host::prompt::{commonsense_prompt, paper_example};
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-const URL_ENV: &str = "CTRAIL_LLM_URL";
 const EGO: VehicleId = 659;
 /// The paper's example scene: 992 ahead on the right, 712 ahead.
 const NEIGHBOURS: [(VehicleId, Relation); 2] =
@@ -37,21 +38,6 @@ const NEIGHBOURS: [(VehicleId, Relation); 2] =
 /// The paper's commonsense graph prompt for its example scene.
 fn prompt() -> String {
     commonsense_prompt(&paper_example(), &RelationConfig::default())
-}
-
-fn url() -> Option<String> {
-    let url = std::env::var(URL_ENV).ok().filter(|u| !u.trim().is_empty());
-    if url.is_none() {
-        // CI starts the server (.ci/run); there a missing URL is a failure, not a skip.
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "{URL_ENV} must be set in CI"
-        );
-        println!(
-            "{URL_ENV} is not set: skipping the SmolLM2 test (start the server with `bash .ci/llm-server.sh start`)"
-        );
-    }
-    url
 }
 
 fn backend(url: String) -> OpenAiBackend {
@@ -184,7 +170,7 @@ fn median(values: &mut [Duration]) -> Duration {
 
 #[test]
 fn smollm2_answers_a_driving_prompt_with_five_samples() {
-    let Some(url) = url() else { return };
+    let Some(url) = common::llm_url() else { return };
     let mut backend = backend(url);
     let observation = paper_example();
     let prompt = prompt();
@@ -232,7 +218,7 @@ fn smollm2_answers_a_driving_prompt_with_five_samples() {
 #[test]
 #[ignore = "needs the SmolLM2 server; takes a few minutes"]
 fn smollm2_parse_outcomes_survey() {
-    let Some(url) = url() else { return };
+    let Some(url) = common::llm_url() else { return };
     let wanted: usize = std::env::var("CTRAIL_LLM_REPLIES")
         .ok()
         .and_then(|v| v.parse().ok())
