@@ -14,7 +14,7 @@ A seeded list of uniformly drawn meta-actions is played on it for
 `--horizon` policy steps, whatever happens (crashes included), on both sides.
 
 highway-env is timed on `env.step` alone (resetting and exporting are not);
-the Rust side is `cargo bench -p ctrail-core --bench sim_vs_highway_env`,
+the Rust side is `cargo bench -p ctrail-host --bench sim_vs_highway_env`,
 which builds the worlds from the exported states, checks its final
 vehicles against highway-env's, and times `World::step`. Each side runs
 `--rounds` rounds over all episodes; the figure is the median of the
@@ -193,7 +193,7 @@ def python_side(args) -> tuple[list, dict]:
 
 
 def rust_side(states: Path, rounds: int) -> dict:
-    cmd = ["cargo", "bench", "-q", "-p", "ctrail-core", "--bench", "sim_vs_highway_env",
+    cmd = ["cargo", "bench", "-q", "-p", "ctrail-host", "--bench", "sim_vs_highway_env",
            "--", "--states", str(states), "--rounds", str(rounds)]
     out = subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
@@ -214,7 +214,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     print("building the Rust bench ...", file=sys.stderr)
-    subprocess.run(["cargo", "bench", "-q", "-p", "ctrail-core", "--bench",
+    subprocess.run(["cargo", "bench", "-q", "-p", "ctrail-host", "--bench",
                     "sim_vs_highway_env", "--no-run"], cwd=ROOT, check=True)
     print(f"highway-env {getattr(highway_env, '__version__', '?')}: {args.episodes} episodes x "
           f"{args.horizon} steps, {args.vehicles} vehicles", file=sys.stderr)

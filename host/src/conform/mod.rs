@@ -14,6 +14,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 pub use check::Failure;
+pub use sim_trace::trace_world;
 
 /// The result of a run over many fixtures.
 #[derive(Debug, Default)]

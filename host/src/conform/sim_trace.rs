@@ -18,7 +18,9 @@ use serde_json::{Value, json};
 
 /// Capacities large enough for every recorded scenario (intersection-v0
 /// spawns vehicles during the episode; its network has 40-odd lanes).
-type TraceWorld = World<64, 48>;
+const TRACE_VEHICLES: usize = 64;
+/// Lanes of the largest recorded network.
+const TRACE_LANES: usize = 48;
 
 fn get<'a>(v: &'a Value, key: &str, at: &str) -> Read<&'a Value> {
     match v.get(key) {
@@ -77,12 +79,12 @@ fn sim_error(at: &str, e: impl std::fmt::Display) -> super::check::Malformed {
 }
 
 /// A world built from a trace, with the trace's node names by node id.
-struct Trace {
-    world: TraceWorld,
+struct Trace<const N: usize, const L: usize> {
+    world: World<N, L>,
     nodes: Vec<String>,
 }
 
-impl Trace {
+impl<const N: usize, const L: usize> Trace<N, L> {
     fn node(&self, name: &Value, at: &str) -> Read<NodeId> {
         let name = text(name, at)?;
         match self.nodes.iter().position(|n| n == name).map(u8::try_from) {
@@ -185,7 +187,7 @@ impl Trace {
     }
 }
 
-fn network(lanes: &[Value], nodes: &[String]) -> Read<RoadNetwork<48>> {
+fn network<const L: usize>(lanes: &[Value], nodes: &[String]) -> Read<RoadNetwork<L>> {
     let node = |n: &Value, at: &str| -> Read<NodeId> {
         let name = text(n, at)?;
         match nodes.iter().position(|x| x == name).map(u8::try_from) {
@@ -274,7 +276,10 @@ fn node_mask(nodes: &[String], keep: impl Fn(&str) -> bool) -> u64 {
         .fold(0u64, |m, (k, _)| if k < 64 { m | (1 << k) } else { m })
 }
 
-fn build(input: &Value, params: Option<&Value>) -> Read<Trace> {
+fn build<const N: usize, const L: usize>(
+    input: &Value,
+    params: Option<&Value>,
+) -> Read<Trace<N, L>> {
     let mut sim = SimConfig::default();
     if let Some(p) = params {
         if let Some(f) = p.get("simulation_frequency") {
@@ -305,7 +310,7 @@ fn build(input: &Value, params: Option<&Value>) -> Read<Trace> {
             road_length: float(input, "road_length", "input")?,
             ..HighwayConfig::default()
         };
-        let world: TraceWorld = highway_world(&config, sim).map_err(|e| sim_error("input", e))?;
+        let world: World<N, L> = highway_world(&config, sim).map_err(|e| sim_error("input", e))?;
         (world, vec!["0".to_owned(), "1".to_owned()])
     } else {
         let lanes = list(get(input, "network", "input")?, "input.network")?;
@@ -409,9 +414,21 @@ fn build(input: &Value, params: Option<&Value>) -> Read<Trace> {
     Ok(trace)
 }
 
+/// The world a `sim_trace` input starts from (SPEC §10,
+/// `docs/sim_trace.md`), in a world of `N` vehicles and `L` lanes — for
+/// benchmarks and tools that replay recorded states.
+pub fn trace_world<const N: usize, const L: usize>(
+    input: &Value,
+    params: Option<&Value>,
+) -> Result<World<N, L>, String> {
+    build(input, params)
+        .map(|t| t.world)
+        .map_err(|m| format!("{}: {}", m.field, m.problem))
+}
+
 /// Runs one `sim_trace` fixture.
 pub fn run(input: &Value, params: Option<&Value>, check: &mut Checker<'_>) -> Read<()> {
-    let mut trace = build(input, params)?;
+    let mut trace: Trace<TRACE_VEHICLES, TRACE_LANES> = build(input, params)?;
     let actions = list(get(input, "actions", "input")?, "input.actions")?;
     let Some(frames) = check.take("frames") else {
         return malformed("expected.frames", "missing");

@@ -4,7 +4,7 @@
 //! steps per second over repeated rounds as one line of JSON.
 //!
 //! ```sh
-//! cargo bench -p ctrail-core --bench sim_vs_highway_env -- --states FILE [--rounds R]
+//! cargo bench -p ctrail-host --bench sim_vs_highway_env -- --states FILE [--rounds R]
 //! ```
 //!
 //! `FILE` (written by the script) holds `episodes`, each with an `input` in
@@ -22,10 +22,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use ctrail_core::Action;
-use ctrail_core::sim::kinematics::IdmState;
-use ctrail_core::sim::road::{LaneIndex, Route};
-use ctrail_core::sim::scenario::{HighwayConfig, highway_world};
-use ctrail_core::sim::{IdmParams, SimConfig, TargetSpeeds, Vec2, VehicleInit, World};
+use ctrail_core::sim::World;
+use ctrail_host::conform::trace_world;
 use serde_json::{Value, json};
 
 /// One exported episode, ready to run.
@@ -39,124 +37,6 @@ fn field<'a>(v: &'a Value, key: &str) -> Result<&'a Value, String> {
     v.get(key)
         .filter(|x| !x.is_null())
         .ok_or_else(|| format!("missing field {key:?}"))
-}
-
-fn number(v: &Value, key: &str) -> Result<f64, String> {
-    field(v, key)?
-        .as_f64()
-        .ok_or_else(|| format!("{key:?} is not a number"))
-}
-
-fn small<T: TryFrom<u64>>(v: &Value, key: &str) -> Result<T, String> {
-    field(v, key)?
-        .as_u64()
-        .and_then(|x| T::try_from(x).ok())
-        .ok_or_else(|| format!("{key:?} is not a small integer"))
-}
-
-/// A highway-v0 vehicle of a `sim_trace` input.
-fn vehicle(v: &Value, ego: bool) -> Result<VehicleInit, String> {
-    let lane = |key: &str| small::<u8>(v, key).map(|id| LaneIndex::new(0, 1, id));
-    let idm = if ego {
-        None
-    } else {
-        let mut s = IdmState::new(number(v, "timer")?, number(v, "delta")? as f32);
-        s.enable_lane_change = v
-            .get("enable_lane_change")
-            .and_then(Value::as_bool)
-            .unwrap_or(true);
-        Some(s)
-    };
-    Ok(VehicleInit {
-        id: small(v, "id")?,
-        position: Vec2::new(number(v, "x")? as f32, number(v, "y")? as f32),
-        heading: number(v, "heading")? as f32,
-        speed: number(v, "speed")? as f32,
-        lane: lane("lane")?,
-        target_lane: lane("target_lane")?,
-        target_speed: number(v, "target_speed")? as f32,
-        route: Route::empty(),
-        idm,
-        crashed: v.get("crashed").and_then(Value::as_bool).unwrap_or(false),
-        impact: None,
-    })
-}
-
-fn idm_params(p: Option<&Value>) -> IdmParams {
-    let mut idm = IdmParams::HIGHWAY;
-    let Some(p) = p else { return idm };
-    let get = |key: &str| p.get(key).and_then(Value::as_f64);
-    let fields: [(&str, &mut f32); 8] = [
-        ("ACC_MAX", &mut idm.acc_max),
-        ("COMFORT_ACC_MAX", &mut idm.comfort_acc_max),
-        ("COMFORT_ACC_MIN", &mut idm.comfort_acc_min),
-        ("DISTANCE_WANTED", &mut idm.distance_wanted),
-        ("TIME_WANTED", &mut idm.time_wanted),
-        ("POLITENESS", &mut idm.politeness),
-        (
-            "LANE_CHANGE_MIN_ACC_GAIN",
-            &mut idm.lane_change_min_acc_gain,
-        ),
-        (
-            "LANE_CHANGE_MAX_BRAKING_IMPOSED",
-            &mut idm.lane_change_max_braking_imposed,
-        ),
-    ];
-    for (key, slot) in fields {
-        if let Some(x) = get(key) {
-            *slot = x as f32;
-        }
-    }
-    if let Some(x) = get("LANE_CHANGE_DELAY") {
-        idm.lane_change_delay = x;
-    }
-    idm
-}
-
-/// The world of a highway-v0 `sim_trace` input.
-fn world(input: &Value) -> Result<World, String> {
-    let ego = field(input, "ego")?;
-    let mut sim = SimConfig {
-        idm: idm_params(input.get("idm_params")),
-        ..SimConfig::default()
-    };
-    if let Some(speeds) = ego.get("target_speeds").and_then(Value::as_array) {
-        let speeds: Vec<f32> = speeds
-            .iter()
-            .filter_map(Value::as_f64)
-            .map(|x| x as f32)
-            .collect();
-        sim.target_speeds = TargetSpeeds::new(&speeds).map_err(|e| e.to_string())?;
-    }
-    let config = HighwayConfig {
-        lanes_count: small(input, "lanes")?,
-        speed_limit: number(input, "speed_limit")? as f32,
-        road_length: number(input, "road_length")? as f32,
-        ..HighwayConfig::default()
-    };
-    let mut world: World = highway_world(&config, sim).map_err(|e| e.to_string())?;
-    let others = field(input, "others")?
-        .as_array()
-        .ok_or("\"others\" is not a list")?;
-    let mut all: Vec<(&Value, bool)> = vec![(ego, true)];
-    all.extend(others.iter().map(|v| (v, false)));
-    let order: Vec<u64> = match input.get("vehicle_order").and_then(Value::as_array) {
-        Some(order) => order.iter().filter_map(Value::as_u64).collect(),
-        None => all
-            .iter()
-            .filter_map(|(v, _)| v.get("id")?.as_u64())
-            .collect(),
-    };
-    for id in order {
-        let (v, ego) = all
-            .iter()
-            .find(|(v, _)| v.get("id").and_then(Value::as_u64) == Some(id))
-            .ok_or_else(|| format!("no vehicle {id}"))?;
-        world
-            .push_vehicle(vehicle(v, *ego)?)
-            .map_err(|e| format!("vehicle {id}: {e}"))?;
-    }
-    Ok(world)
 }
 
 fn episodes(file: &Value) -> Result<Vec<Episode>, String> {
@@ -176,7 +56,7 @@ fn episodes(file: &Value) -> Result<Vec<Episode>, String> {
                 .collect::<Option<Vec<_>>>()
                 .ok_or_else(|| at("an action is not an action name".into()))?;
             Ok(Episode {
-                world: world(field(e, "input").map_err(at)?).map_err(at)?,
+                world: trace_world(field(e, "input").map_err(at)?, None).map_err(at)?,
                 actions,
                 expected: e
                     .get("final")
