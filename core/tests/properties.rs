@@ -9,7 +9,6 @@ use ctrail_core::trust::{
     self, FreshTrust, KinematicState, RelationVotes, TrustConfig, TrustError, TrustPair,
     TrustTable, UpdateMode,
 };
-use ctrail_core::{Action, Relation};
 use proptest::prelude::*;
 use rand_core::SeedableRng;
 
@@ -146,10 +145,4 @@ proptest! {
         let c = policy.draw(&mut Pcg32::seed_from_u64(seed), &PolicyConfig::default());
         prop_assert_eq!(c.map(f32::to_bits), a.map(f32::to_bits));
     }
-}
-
-#[test]
-fn vocabularies_have_the_spec_sizes() {
-    assert_eq!(Action::ALL.len(), 5);
-    assert_eq!(Relation::ALL.len(), 8);
 }

@@ -111,7 +111,7 @@ impl SyntheticLlm {
             }
             relations.push((other.id, given));
         }
-        let mut action = sensible_action(observation, &self.oracle);
+        let mut action = sensible_action(observation);
         if chance(&mut rng, c.action_error_rate) {
             action = other_action(&mut rng, action);
         }
@@ -165,10 +165,7 @@ impl LlmBackend for SyntheticLlm {
 /// collision in the observed scene; then the collision-free action with the
 /// most reward. Falls back to `IDLE` when the scene cannot be simulated.
 #[must_use]
-pub fn sensible_action<const N: usize>(
-    observation: &Observation<N>,
-    _oracle: &RelationConfig,
-) -> Action {
+pub fn sensible_action<const N: usize>(observation: &Observation<N>) -> Action {
     let Ok(world) = world_from_observation::<32, 32, N>(observation) else {
         return Action::Idle;
     };
@@ -378,10 +375,7 @@ mod tests {
         assert!(reply.is_clean());
         assert_eq!(reply.relation_of(992), Some(Relation::RightAhead));
         assert_eq!(reply.relation_of(712), Some(Relation::Ahead));
-        assert_eq!(
-            reply.action,
-            Ok(sensible_action(&scene(), &RelationConfig::default()))
-        );
+        assert_eq!(reply.action, Ok(sensible_action(&scene())));
     }
 
     #[test]
@@ -431,13 +425,12 @@ mod tests {
 
     #[test]
     fn the_sensible_action_keeps_clear_and_uses_a_free_road() {
-        let oracle = RelationConfig::default();
         // 712 slow, 30 m ahead in the ego's lane; 992 beside on the right.
         let mut obs = scene();
         obs.neighbours[1].x = obs.ego.x + 30.0;
         obs.neighbours[1].speed = 15.0;
         obs.neighbours[0].x = obs.ego.x + 2.0;
-        let action = sensible_action(&obs, &oracle);
+        let action = sensible_action(&obs);
         assert!(
             matches!(action, Action::Slower | Action::LaneRight),
             "{action:?}"
@@ -456,6 +449,6 @@ mod tests {
         empty.neighbours.clear();
         empty.ego.speed = 20.0;
         empty.ego.target_speed = 30.0;
-        assert_eq!(sensible_action(&empty, &oracle), Action::Faster);
+        assert_eq!(sensible_action(&empty), Action::Faster);
     }
 }
