@@ -328,12 +328,30 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// `AbstractEnv.step(action)`: one policy step, then the scenario's
     /// reward and end conditions for the ego.
     pub fn step(&mut self, action: Action) -> Result<StepOutcome, SimError> {
+        self.step_commanded(|frame| (frame == 0).then_some(action))
+    }
+
+    /// One policy step whose meta-actions come from a controller that
+    /// commands at its own rate: before each frame `command(frame)` may
+    /// give a meta-action, applied at that frame as
+    /// `DiscreteMetaAction.act`; the frames between commands track the
+    /// last targets (MDPVehicle's speed and steering controllers). The
+    /// reward sees the last meta-action given, `IDLE` if none was.
+    /// [`World::step`] is this with its action at frame 0 only.
+    pub fn step_commanded(
+        &mut self,
+        mut command: impl FnMut(u16) -> Option<Action>,
+    ) -> Result<StepOutcome, SimError> {
         let ego = self.ego_index().ok_or(SimError::NoEgo)?;
         self.time += 1.0 / f32::from(self.config.policy_frequency);
         let frames = self.config.frames_per_step();
         let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
+        let mut action = Action::Idle;
         for frame in 0..frames {
-            let meta = if frame == 0 { Some(action) } else { None };
+            let meta = command(frame);
+            if let Some(a) = meta {
+                action = a;
+            }
             self.frame_with(Some(ego), meta, &mut occupancy);
         }
         let outcome = reward::evaluate(self, action);
@@ -679,6 +697,33 @@ mod tests {
         assert!(a.vehicles().iter().all(Vehicle::is_finite));
         assert!((a.time() - 10.0).abs() < 1e-5);
         assert_eq!(a.frames(), 150);
+    }
+
+    #[test]
+    fn a_command_at_frame_zero_is_a_policy_step_and_a_later_one_is_not() {
+        let cfg = HighwayConfig {
+            vehicles_count: 20,
+            ..HighwayConfig::default()
+        };
+        let start: World = spawn_highway(&cfg, SimConfig::default(), &mut rng(4)).unwrap();
+        let (mut stepped, mut commanded, mut late) = (start.clone(), start.clone(), start);
+        for k in 0..6 {
+            let act = Action::ALL[k % 5];
+            let a = stepped.step(act).unwrap();
+            let b = commanded
+                .step_commanded(|f| (f == 0).then_some(act))
+                .unwrap();
+            assert_eq!(a, b);
+        }
+        assert_eq!(stepped, commanded);
+        // The same commands two frames late change the path, not the targets.
+        for k in 0..6 {
+            let act = Action::ALL[k % 5];
+            late.step_commanded(|f| (f == 2).then_some(act)).unwrap();
+        }
+        let (s, l) = (stepped.ego().unwrap(), late.ego().unwrap());
+        assert_eq!(s.target_speed, l.target_speed);
+        assert_ne!(s.position, l.position);
     }
 
     #[test]

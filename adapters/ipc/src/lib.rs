@@ -1,0 +1,21 @@
+//! # ctrail-ipc
+//!
+//! What ctrail's planner (`ctrail serve`) and a co-located controller
+//! share over iceoryx2's zero-copy shared memory:
+//!
+//! - [`msg`]: the payloads, [`ObservationMsg`] and [`PlanMsg`] —
+//!   `#[repr(C)]`, fixed size, plain data — with lossless conversions to
+//!   and from the core's `Observation` and `Plan` and typed errors for
+//!   bytes that are not valid values;
+//! - [`link`]: the node and service set-up both sides use, so they cannot
+//!   disagree on it.
+//!
+//! iceoryx2 stays out of `ctrail-core`: the core remains `no_std` and
+//! knows nothing of processes.
+#![deny(missing_docs)]
+
+pub mod link;
+pub mod msg;
+
+pub use link::{IpcArgs, IpcError, Link, Stop};
+pub use msg::{MsgError, ObservationMsg, PlanMsg};
