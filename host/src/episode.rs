@@ -12,7 +12,7 @@ use ctrail_core::parse::{self, Reply};
 use ctrail_core::planner::{Ablation, Plan, Planner, TrustReport, UpdateReport};
 use ctrail_core::sim::planning::{observe, reference_step, reference_world};
 use ctrail_core::sim::setup::{SceneConfig, spawn_scene};
-use ctrail_core::sim::{SimError, World};
+use ctrail_core::sim::{SimError, StepOutcome, World};
 use serde::Serialize;
 use std::fmt;
 use std::time::{Duration, Instant};
@@ -194,6 +194,115 @@ impl EpisodeLog {
     }
 }
 
+/// What one cycle's recall and plan produced, before the plan is executed.
+#[derive(Clone, Debug)]
+pub struct CycleRecord {
+    /// The prompt sent.
+    pub prompt: String,
+    /// Every reply.
+    pub replies: Vec<ReplyRecord>,
+    /// Every LLM fault of the cycle (retried ones included).
+    pub faults: Vec<LlmFault>,
+    /// Whether the LLM missed its deadline.
+    pub deadline_missed: bool,
+    /// Trust.
+    pub trust: TrustReport,
+    /// The plan.
+    pub plan: Plan,
+    /// Stage latencies (`update_ms` is 0: the update comes later).
+    pub latency: Latency,
+}
+
+/// The scene an episode starts from: its scenario, density and seed.
+///
+/// # Errors
+/// When the scene cannot be spawned.
+pub fn spawn_world(config: &EpisodeConfig) -> Result<EpisodeWorld, SimError> {
+    spawn_scene(config.scenario, &config.scene, config.seed)
+}
+
+/// Whether an episode ends after a step with this outcome.
+#[must_use]
+pub fn ends_episode(outcome: &StepOutcome) -> bool {
+    outcome.terminated || outcome.truncated || outcome.crashed
+}
+
+/// One cycle of recall and plan: the prompt of `observation`, `M` answers
+/// from `backend`, their parse, `recall` (on `model` when given, else on a
+/// world rebuilt from the observation) and `plan`. The in-process loop and
+/// `ctrail serve` both run exactly this.
+///
+/// # Errors
+/// When the planner refuses its input.
+pub fn plan_cycle(
+    config: &EpisodeConfig,
+    planner: &mut Planner<EpisodeWorld>,
+    backend: &mut dyn LlmBackend,
+    observation: &Observation,
+    cycle_number: u64,
+    model: Option<EpisodeWorld>,
+) -> Result<CycleRecord, EpisodeError> {
+    let prompt = commonsense_prompt(observation, &config.core.relation);
+    let neighbour_ids: Vec<u32> = observation.neighbours.iter().map(|n| n.id).collect();
+    let start = Instant::now();
+    let request = LlmRequest {
+        prompt: &prompt,
+        samples: config.samples,
+        temperature: config.temperature,
+        max_tokens: config.max_tokens,
+        cycle: cycle_number,
+        observation,
+    };
+    let cycle = backend.query(&request);
+    let llm_time = start.elapsed();
+
+    let start = Instant::now();
+    let mut replies = Vec::with_capacity(cycle.answers.len());
+    let mut answers: Vec<Option<Reply>> = Vec::with_capacity(cycle.answers.len());
+    for answer in &cycle.answers {
+        let parsed = answer.text.as_ref().ok().map(|text| {
+            parse::parse_reply(
+                text.as_bytes(),
+                observation.ego.id,
+                &neighbour_ids,
+                &config.core.parse,
+            )
+        });
+        answers.push(parsed.as_ref().and_then(|p| p.as_ref().ok().cloned()));
+        replies.push(ReplyRecord {
+            text: answer.text.clone(),
+            parsed,
+            latency_ms: ms(answer.latency),
+        });
+    }
+    let recalled = match model {
+        Some(world) => planner.recall_with_model(world, observation, &answers),
+        None => planner.recall(observation, &answers),
+    };
+    let trust = recalled.map_err(|e| EpisodeError::Planner(e.to_string()))?;
+    let recall_time = start.elapsed();
+
+    let start = Instant::now();
+    let plan = planner
+        .plan(cycle.deadline_missed)
+        .map_err(|e| EpisodeError::Planner(e.to_string()))?;
+    let plan_time = start.elapsed();
+    Ok(CycleRecord {
+        prompt,
+        replies,
+        faults: cycle.faults,
+        deadline_missed: cycle.deadline_missed,
+        trust,
+        plan,
+        latency: Latency {
+            llm_ms: ms(llm_time),
+            recall_ms: ms(recall_time),
+            plan_ms: ms(plan_time),
+            update_ms: 0.0,
+        },
+    })
+}
+
 /// Runs one episode with `backend` answering; `on_step` sees each cycle as
 /// it completes (for progress and tables).
 pub fn run_episode(
@@ -201,7 +310,7 @@ pub fn run_episode(
     backend: &mut dyn LlmBackend,
     mut on_step: impl FnMut(&StepRecord),
 ) -> Result<EpisodeLog, EpisodeError> {
-    let mut world: EpisodeWorld = spawn_scene(config.scenario, &config.scene, config.seed)?;
+    let mut world = spawn_world(config)?;
     let mut reference = reference_world(&world)?;
     let ego_id = world.ego().map(|e| e.id).ok_or(SimError::NoEgo)?;
     let mut planner: Planner<EpisodeWorld> =
@@ -213,55 +322,20 @@ pub fn run_episode(
     let (mut crashed, mut off_road) = (false, false);
 
     for step in 0..config.steps {
-        let prompt = commonsense_prompt(&observation, &config.core.relation);
-        let neighbour_ids: Vec<u32> = observation.neighbours.iter().map(|n| n.id).collect();
-        let start = Instant::now();
-        let request = LlmRequest {
-            prompt: &prompt,
-            samples: config.samples,
-            temperature: config.temperature,
-            max_tokens: config.max_tokens,
-            cycle: u64::from(step),
-            observation: &observation,
+        let model = match config.world_model {
+            WorldModelSource::Simulator => Some(world.clone()),
+            WorldModelSource::Observation => None,
         };
-        let cycle = backend.query(&request);
-        let llm_time = start.elapsed();
+        let cycle = plan_cycle(
+            config,
+            &mut planner,
+            backend,
+            &observation,
+            u64::from(step),
+            model,
+        )?;
 
-        let start = Instant::now();
-        let mut replies = Vec::with_capacity(cycle.answers.len());
-        let mut answers: Vec<Option<Reply>> = Vec::with_capacity(cycle.answers.len());
-        for answer in &cycle.answers {
-            let parsed = answer.text.as_ref().ok().map(|text| {
-                parse::parse_reply(
-                    text.as_bytes(),
-                    observation.ego.id,
-                    &neighbour_ids,
-                    &config.core.parse,
-                )
-            });
-            answers.push(parsed.as_ref().and_then(|p| p.as_ref().ok().cloned()));
-            replies.push(ReplyRecord {
-                text: answer.text.clone(),
-                parsed,
-                latency_ms: ms(answer.latency),
-            });
-        }
-        let recalled = match config.world_model {
-            WorldModelSource::Simulator => {
-                planner.recall_with_model(world.clone(), &observation, &answers)
-            }
-            WorldModelSource::Observation => planner.recall(&observation, &answers),
-        };
-        let trust = recalled.map_err(|e| EpisodeError::Planner(e.to_string()))?;
-        let recall_time = start.elapsed();
-
-        let start = Instant::now();
-        let plan = planner
-            .plan(cycle.deadline_missed)
-            .map_err(|e| EpisodeError::Planner(e.to_string()))?;
-        let plan_time = start.elapsed();
-
-        let outcome = world.step(plan.action)?;
+        let outcome = world.step(cycle.plan.action)?;
         reference_step(&mut reference);
         let next: Observation = observe(&world, u64::from(step) + 1)?;
 
@@ -285,12 +359,12 @@ pub fn run_episode(
         let record = StepRecord {
             step,
             observation: observation.clone(),
-            prompt,
-            replies,
-            faults: cycle.faults.clone(),
+            prompt: cycle.prompt,
+            replies: cycle.replies,
+            faults: cycle.faults,
             deadline_missed: cycle.deadline_missed,
-            trust,
-            plan,
+            trust: cycle.trust,
+            plan: cycle.plan,
             reward: outcome.reward,
             update,
             crashed: outcome.crashed,
@@ -298,16 +372,14 @@ pub fn run_episode(
             ego,
             reference: reference_ego,
             latency: Latency {
-                llm_ms: ms(llm_time),
-                recall_ms: ms(recall_time),
-                plan_ms: ms(plan_time),
                 update_ms: ms(update_time),
+                ..cycle.latency
             },
         };
         on_step(&record);
         steps.push(record);
         observation = next;
-        if outcome.terminated || outcome.truncated || outcome.crashed {
+        if ends_episode(&outcome) {
             break;
         }
     }

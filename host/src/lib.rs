@@ -12,4 +12,5 @@ pub mod conform;
 pub mod episode;
 pub mod llm;
 pub mod prompt;
+pub mod serve;
 pub mod synthetic;

@@ -3,6 +3,8 @@
 //! - `ctrail run`: the closed loop of C-TRAIL on the compact simulator,
 //!   offline by default (the synthetic LLM); a per-step table, and a JSON
 //!   log and two figures in the output folder.
+//! - `ctrail serve`: the planner as a process, answering a co-located
+//!   controller's observations with plans over iceoryx2 shared memory.
 //! - `ctrail sim`: the compact simulator under a fixed policy, with a
 //!   per-step table and a figure of the scene.
 //! - `ctrail conform`: the conformance fixtures against the core.
@@ -27,6 +29,9 @@ enum Command {
     /// Run the closed loop (observe, recall, plan, act, update) with an LLM;
     /// with no flags: offline, highway, seed 0, 10 steps.
     Run(cli::run::RunArgs),
+    /// Serve plans to a co-located controller over iceoryx2 shared memory
+    /// (ctrail/observation in, ctrail/plan out) until SIGINT or SIGTERM.
+    Serve(cli::serve::ServeArgs),
     /// Step the compact simulator under a fixed policy and draw the scene.
     Sim(cli::sim::SimArgs),
     /// Run conformance fixtures (files or folders) against the core.
@@ -41,6 +46,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => cli::run::run(&args),
+        Command::Serve(args) => cli::serve::run(&args),
         Command::Sim(args) => cli::sim::run(&args),
         Command::Conform { paths } => {
             let report = ctrail_host::conform::run_paths(&paths);

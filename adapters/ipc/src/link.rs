@@ -13,7 +13,7 @@ use crate::msg::{ObservationMsg, PlanMsg};
 use core::fmt;
 use core::time::Duration;
 use iceoryx2::config::Config;
-use iceoryx2::node::{Node, NodeBuilder, NodeWaitFailure};
+use iceoryx2::node::{Node, NodeBuilder};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -23,6 +23,7 @@ use iceoryx2::prelude::{
 };
 use iceoryx2::service::ipc;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use iceoryx2_bb_posix::signal::{NonFatalFetchableSignal, SignalHandler};
 use std::path::PathBuf;
 
 /// The service observations travel on.
@@ -190,10 +191,15 @@ impl Link {
     /// # Errors
     /// SIGINT or SIGTERM arrived (before or during the sleep).
     pub fn wait(&self, dt: Duration) -> Result<(), Stop> {
-        self.node.wait(dt).map_err(|e| match e {
-            NodeWaitFailure::Interrupt => Stop::Interrupt,
-            NodeWaitFailure::TerminationRequest => Stop::Terminate,
-        })
+        // Not `Node::wait`: it reports either signal as the same failure.
+        // The node's signal handler (installed when it was created)
+        // records which one came.
+        std::thread::sleep(dt);
+        match SignalHandler::last_signal() {
+            Some(NonFatalFetchableSignal::Interrupt) => Err(Stop::Interrupt),
+            Some(NonFatalFetchableSignal::Terminate) => Err(Stop::Terminate),
+            _ => Ok(()),
+        }
     }
 
     /// Publishers connected to the observation service (controllers).

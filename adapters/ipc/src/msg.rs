@@ -712,7 +712,8 @@ mod tests {
     #[test]
     fn invalid_plan_bytes_are_typed_errors() {
         let good = PlanMsg::new(&plan(3), 1, Duration::ZERO, false);
-        let cases: [(fn(&mut PlanMsg), MsgError); 7] = [
+        type Spoil = fn(&mut PlanMsg);
+        let cases: [(Spoil, MsgError); 7] = [
             (|m| m.action = 5, MsgError::Action(5)),
             (|m| m.rule = 2, MsgError::Rule(2)),
             (|m| m.degraded = 4, MsgError::Degradation(4)),

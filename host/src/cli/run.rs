@@ -9,9 +9,9 @@ use super::{CliError, ScenarioArg, WorldModelArg, io_error, median};
 use clap::Args;
 use ctrail_core::observation::Scenario;
 use ctrail_core::planner::Ablation;
-use ctrail_core::sim::setup::{SceneConfig, spawn_scene};
+use ctrail_core::sim::setup::SceneConfig;
 use ctrail_core::sim::{RoadNetwork, World};
-use ctrail_host::episode::{EpisodeConfig, EpisodeLog, StepRecord, run_episode};
+use ctrail_host::episode::{EpisodeConfig, EpisodeLog, StepRecord, run_episode, spawn_world};
 use ctrail_host::llm::LlmBackend;
 use ctrail_host::llm::cache::CachedBackend;
 use ctrail_host::llm::openai::{OpenAiBackend, OpenAiConfig};
@@ -29,12 +29,26 @@ pub struct RunArgs {
     /// Scenario [default: highway].
     #[arg(long, value_enum)]
     pub scenario: Option<ScenarioArg>,
-    /// Seed of the scene, the planner and the synthetic LLM [default: 0].
-    #[arg(long)]
-    pub seed: Option<u64>,
     /// Policy steps at most (1 s each) [default: 10].
     #[arg(long)]
     pub steps: Option<u32>,
+    /// Output folder [default: out/run-<scenario>-<seed>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// What the search simulates [default: simulator].
+    #[arg(long, value_enum)]
+    pub world_model: Option<WorldModelArg>,
+    /// The planner and its LLM.
+    #[command(flatten)]
+    pub planner: PlannerArgs,
+}
+
+/// The planner's flags, shared by `ctrail run` and `ctrail serve`.
+#[derive(Args, Debug, Clone)]
+pub struct PlannerArgs {
+    /// Seed of the scene, the planner and the synthetic LLM [default: 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// `synthetic` (offline, built in) or the base URL of an
     /// OpenAI-compatible API, e.g. http://127.0.0.1:8765/v1 (API key from
     /// CTRAIL_API_KEY) [default: synthetic].
@@ -49,16 +63,11 @@ pub struct RunArgs {
     /// TOML file of hyper-parameters (see docs/ctrail.example.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Output folder [default: out/run-<scenario>-<seed>].
-    #[arg(long)]
-    pub out: Option<PathBuf>,
     /// Keep LLM replies in this folder and replay them on later runs.
     #[arg(long)]
     pub cache: Option<PathBuf>,
-    /// What the search simulates [default: simulator].
-    #[arg(long, value_enum)]
-    pub world_model: Option<WorldModelArg>,
-    /// Longest wait for one step's answers, seconds (HTTP LLM) [default: 30].
+    /// Longest wait for one step's answers, seconds [default: 30 for
+    /// `run` with an HTTP LLM, 0.8 for `serve`].
     #[arg(long, value_parser = parse_seconds)]
     pub deadline: Option<Duration>,
     /// Most tokens per reply [default: 256].
@@ -67,6 +76,19 @@ pub struct RunArgs {
     /// LLM sampling temperature [default: 0.7].
     #[arg(long)]
     pub temperature: Option<f32>,
+}
+
+impl PlannerArgs {
+    /// The `--config` file, or the defaults when none is given.
+    ///
+    /// # Errors
+    /// When the file cannot be read or holds unknown or invalid keys.
+    pub fn file_config(&self) -> Result<FileConfig, CliError> {
+        match &self.config {
+            Some(path) => config::load(path),
+            None => Ok(FileConfig::default()),
+        }
+    }
 }
 
 fn parse_seconds(text: &str) -> Result<Duration, String> {
@@ -83,6 +105,7 @@ fn parse_seconds(text: &str) -> Result<Duration, String> {
 /// The episode the flags and the file describe.
 #[must_use]
 pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
+    let (run, args) = (args, &args.planner);
     let e = &file.episode;
     let defaults = EpisodeConfig::default();
     let mut scene = match e.scene {
@@ -96,12 +119,12 @@ pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
     let mut core = file.core;
     core.samples = samples;
     EpisodeConfig {
-        scenario: args
+        scenario: run
             .scenario
             .or(e.scenario)
             .map_or(defaults.scenario, Scenario::from),
         seed: args.seed.or(e.seed).unwrap_or(defaults.seed),
-        steps: args.steps.or(e.steps).unwrap_or(defaults.steps),
+        steps: run.steps.or(e.steps).unwrap_or(defaults.steps),
         samples: usize::from(samples),
         temperature: args
             .temperature
@@ -118,7 +141,7 @@ pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
             without_adaptive_update: e.without_adaptive_update,
         },
         scene,
-        world_model: args
+        world_model: run
             .world_model
             .or(e.world_model)
             .map_or(defaults.world_model, Into::into),
@@ -129,7 +152,7 @@ pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
 #[must_use]
 pub fn openai_config(
     url: &str,
-    args: &RunArgs,
+    args: &PlannerArgs,
     file: &FileConfig,
     episode: &EpisodeConfig,
 ) -> OpenAiConfig {
@@ -149,7 +172,7 @@ pub fn openai_config(
 
 /// The back-end `--llm` names, with the response cache around it when
 /// `--cache` is given.
-enum Backend {
+pub enum Backend {
     Plain(Box<dyn LlmBackend>),
     Cached(CachedBackend<Box<dyn LlmBackend>>),
 }
@@ -161,10 +184,24 @@ impl Backend {
             Backend::Cached(b) => b,
         }
     }
+
+    /// The back-end as a trait object, for a thread of its own.
+    #[must_use]
+    pub fn into_dyn(self) -> Box<dyn LlmBackend> {
+        match self {
+            Backend::Plain(b) => b,
+            Backend::Cached(b) => Box::new(b),
+        }
+    }
 }
 
-fn backend(
-    args: &RunArgs,
+/// The back-end `--llm` (or the file) names for `episode`.
+///
+/// # Errors
+/// An `--llm` that is neither `synthetic` nor an http(s) URL, an HTTP
+/// back-end that cannot be set up, or a cache folder that cannot be used.
+pub fn backend(
+    args: &PlannerArgs,
     file: &FileConfig,
     episode: &EpisodeConfig,
 ) -> Result<Backend, CliError> {
@@ -301,7 +338,7 @@ pub fn summary(log: &EpisodeLog) -> Vec<String> {
 /// When the scene cannot be rebuilt or stepped.
 pub fn replay(log: &EpisodeLog) -> Result<(RoadNetwork, Vec<Snapshot>), CliError> {
     let c = &log.config;
-    let mut world: World = spawn_scene(c.scenario, &c.scene, c.seed)?;
+    let mut world: World = spawn_world(c)?;
     let road = world.road().clone();
     let ego = log.initial.ego.id;
     let mut snapshots = vec![Snapshot::of(&world, ego, 0)];
@@ -319,12 +356,9 @@ pub fn replay(log: &EpisodeLog) -> Result<(RoadNetwork, Vec<Snapshot>), CliError
 /// episode cannot run, or the output cannot be written. A failing LLM is
 /// not an error: its steps run degraded.
 pub fn run(args: &RunArgs) -> Result<(), CliError> {
-    let file = match &args.config {
-        Some(path) => config::load(path)?,
-        None => FileConfig::default(),
-    };
+    let file = args.planner.file_config()?;
     let episode = episode_config(args, &file);
-    let mut backend = backend(args, &file, &episode)?;
+    let mut backend = backend(&args.planner, &file, &episode)?;
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
             "out/run-{}-{}",

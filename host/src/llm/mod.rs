@@ -11,6 +11,7 @@
 //! seen on the way, retried ones included, so a run log can count them.
 
 pub mod cache;
+pub mod deadline;
 pub mod openai;
 
 use ctrail_core::observation::Observation;
