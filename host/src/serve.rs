@@ -154,6 +154,10 @@ pub fn serve(
         let Some((msg, received)) = newest else {
             continue;
         };
+        if connected != Some(true) {
+            on_event(ServeEvent::Connected);
+            connected = Some(true);
+        }
         if let Some(e) = &episode
             && e.last == msg
         {

@@ -1,0 +1,148 @@
+//! `ctrail-controller`: the reference controller. It owns a compact
+//! simulator (the "vehicle", the scene `ctrail run` builds for the same
+//! scenario and seed), publishes an observation each policy step on
+//! `ctrail/observation`, applies the plans `ctrail serve` publishes on
+//! `ctrail/plan` at 10 Hz, logs each plan's age when applied, and writes
+//! the episode as JSON. See [`drive`] for the lock-step and real-time
+//! modes and [`tick`] for how 10 Hz ticks sit on 15 Hz frames.
+
+mod drive;
+mod record;
+mod tick;
+mod tracker;
+
+use clap::{Parser, ValueEnum};
+use ctrail_core::observation::Scenario;
+use ctrail_host::episode::EpisodeConfig;
+use ctrail_ipc::{IpcArgs, Link};
+use drive::{DriveConfig, Mode, drive};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// The reference controller: a simulated vehicle driven by ctrail's plans
+/// over iceoryx2 shared memory.
+#[derive(Parser, Debug)]
+#[command(name = "ctrail-controller", version, about)]
+struct Args {
+    /// Scenario: highway, merge, roundabout or intersection.
+    #[arg(long, default_value = "highway", value_parser = parse_scenario)]
+    scenario: Scenario,
+    /// Seed of the scene (as `ctrail run --seed`).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Policy steps at most.
+    #[arg(long, default_value_t = 10)]
+    steps: u32,
+    /// `lockstep`: wait for each observation's plan (equals `ctrail run
+    /// --world-model observation`); `realtime`: paced by the clock.
+    #[arg(long, value_enum, default_value_t = ModeArg::Lockstep)]
+    mode: ModeArg,
+    /// Real-time: wall time of one policy step (simulated 1 s), ms.
+    #[arg(long, default_value_t = 1000)]
+    period_ms: u64,
+    /// Lock-step: longest wait for a plan, ms.
+    #[arg(long, default_value_t = 5000)]
+    plan_timeout_ms: u64,
+    /// Lock-step: longest wait for a planner at the start, ms.
+    #[arg(long, default_value_t = 10_000)]
+    connect_timeout_ms: u64,
+    /// Mark the plan in force stale past this age, ms.
+    #[arg(long, default_value_t = 1500)]
+    stale_after_ms: u64,
+    /// Where to write the episode's JSON [default:
+    /// out/controller-<scenario>-<seed>.json].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Where the processes meet.
+    #[command(flatten)]
+    ipc: IpcArgs,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum ModeArg {
+    Lockstep,
+    Realtime,
+}
+
+fn parse_scenario(text: &str) -> Result<Scenario, String> {
+    Scenario::from_name(text)
+        .ok_or_else(|| format!("`{text}`: give highway, merge, roundabout or intersection"))
+}
+
+fn say(text: &str) {
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{text}");
+    let _ = out.flush();
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let config = DriveConfig {
+        episode: EpisodeConfig {
+            scenario: args.scenario,
+            seed: args.seed,
+            steps: args.steps,
+            ..EpisodeConfig::default()
+        },
+        mode: match args.mode {
+            ModeArg::Lockstep => Mode::Lockstep,
+            ModeArg::Realtime => Mode::Realtime,
+        },
+        period: Duration::from_millis(args.period_ms.max(1)),
+        plan_timeout: Duration::from_millis(args.plan_timeout_ms),
+        connect_timeout: Duration::from_millis(args.connect_timeout_ms),
+        stale_after: Duration::from_millis(args.stale_after_ms),
+    };
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "out/controller-{}-{}.json",
+            args.scenario.name(),
+            args.seed
+        ))
+    });
+    let link = Link::open(&args.ipc, "ctrail-controller").map_err(|e| e.to_string())?;
+    say(&format!(
+        "ctrail-controller: {}, seed {}, {} steps, {}{}, stale after {} ms, prefix {}",
+        args.scenario.name(),
+        args.seed,
+        args.steps,
+        config.mode.name(),
+        match config.mode {
+            Mode::Realtime => format!(" (a step every {} ms)", config.period.as_millis()),
+            Mode::Lockstep => String::new(),
+        },
+        args.stale_after_ms,
+        args.ipc.ipc_prefix
+    ));
+    say(&format!(
+        "ipc      removed stale resources of {} dead node(s)",
+        link.cleaned_at_start()
+    ));
+    let result = drive(&link, &config, |line| say(&line)).map_err(|e| e.to_string())?;
+    let applied: usize = result.steps.iter().map(|s| s.applied.len()).sum();
+    let stale = result.steps.iter().filter(|s| s.stale).count();
+    let json = serde_json::to_string_pretty(&result).map_err(|e| format!("JSON: {e}"))?;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::write(&out, json).map_err(|e| format!("{}: {e}", out.display()))?;
+    say(&format!(
+        "done     {} steps ({:?}), {applied} plans applied, {stale} steps with a stale plan; wrote {}",
+        result.steps.len(),
+        result.ended,
+        out.display()
+    ));
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,235 @@
+//! Which plan the vehicle follows: the newest that answers an observation
+//! this controller published. A plan is applied once, at the first
+//! control tick after it arrives; until a newer one comes the vehicle
+//! keeps its targets (lane and speed set-point), i.e. it keeps the last
+//! plan. A plan older than `stale_after` (its age counted from the
+//! publication of the observation it answers, on this process's clock)
+//! is marked stale, once; a newer plan clears the mark (plans resumed).
+
+use ctrail_core::planner::Plan;
+use ctrail_ipc::{MsgError, PlanMsg};
+use std::time::{Duration, Instant};
+
+/// The plan in force.
+#[derive(Clone, Debug)]
+pub struct Current {
+    /// As received.
+    pub msg: PlanMsg,
+    /// Whether it has been marked stale.
+    pub stale: bool,
+}
+
+/// What a received plan was taken as.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Offer {
+    /// Newer than anything held: applied at the next tick.
+    Accepted,
+    /// It answers an observation already answered (a re-sent plan).
+    Old,
+    /// It answers an observation this controller never published (a
+    /// previous episode's plan, replayed).
+    Foreign,
+}
+
+/// What happened at a control tick.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TickEvent {
+    /// A new plan was applied, `age` old.
+    Applied {
+        /// The plan.
+        plan: Box<Plan>,
+        /// Its sequence number.
+        sequence: u64,
+        /// Its age.
+        age: Duration,
+        /// Whether the plan before it was stale (plans resumed).
+        resumed: bool,
+    },
+    /// The plan in force passed `stale_after`.
+    BecameStale {
+        /// Its sequence number.
+        sequence: u64,
+        /// Its age.
+        age: Duration,
+    },
+}
+
+/// The plans the controller has seen and the one it follows.
+#[derive(Debug)]
+pub struct PlanTracker {
+    stale_after: Duration,
+    published: Vec<Instant>,
+    pending: Option<(PlanMsg, Plan)>,
+    current: Option<Current>,
+}
+
+impl PlanTracker {
+    /// A tracker that marks plans stale past `stale_after`.
+    #[must_use]
+    pub fn new(stale_after: Duration) -> Self {
+        PlanTracker {
+            stale_after,
+            published: Vec::new(),
+            pending: None,
+            current: None,
+        }
+    }
+
+    /// Observation `sequence` was published at `at`; sequences count from
+    /// 0, one each step.
+    pub fn published(&mut self, sequence: u64, at: Instant) {
+        if usize::try_from(sequence).is_ok_and(|s| s == self.published.len()) {
+            self.published.push(at);
+        }
+    }
+
+    /// The age at `now` of a plan answering `observation`.
+    fn age(&self, observation: u64, now: Instant) -> Option<Duration> {
+        let k = usize::try_from(observation).ok()?;
+        self.published
+            .get(k)
+            .map(|t| now.saturating_duration_since(*t))
+    }
+
+    /// The newest observation answered by a plan held (pending or in force).
+    fn answered(&self) -> Option<u64> {
+        let pending = self.pending.as_ref().map(|(m, _)| m.observation);
+        let current = self.current.as_ref().map(|c| c.msg.observation);
+        pending.max(current)
+    }
+
+    /// Whether a plan answering `observation` has arrived.
+    #[must_use]
+    pub fn has_answer_to(&self, observation: u64) -> bool {
+        self.answered().is_some_and(|a| a >= observation)
+    }
+
+    /// Takes a received plan.
+    ///
+    /// # Errors
+    /// Its bytes are not a valid plan.
+    pub fn offer(&mut self, msg: PlanMsg) -> Result<Offer, MsgError> {
+        let plan = msg.plan()?;
+        if self.age(msg.observation, Instant::now()).is_none() {
+            return Ok(Offer::Foreign);
+        }
+        if self.answered().is_some_and(|a| msg.observation <= a) {
+            return Ok(Offer::Old);
+        }
+        self.pending = Some((msg, plan));
+        Ok(Offer::Accepted)
+    }
+
+    /// A control tick at `now`: applies a pending plan, or marks the plan
+    /// in force stale when it has grown too old. Returns the meta-action
+    /// to hand the vehicle (only when a plan was applied) and the event.
+    pub fn tick(&mut self, now: Instant) -> Option<TickEvent> {
+        if let Some((msg, plan)) = self.pending.take() {
+            let age = self.age(msg.observation, now).unwrap_or_default();
+            let resumed = self.current.as_ref().is_some_and(|c| c.stale);
+            self.current = Some(Current { msg, stale: false });
+            return Some(TickEvent::Applied {
+                plan: Box::new(plan),
+                sequence: msg.sequence,
+                age,
+                resumed,
+            });
+        }
+        let observation = self.current.as_ref()?.msg.observation;
+        let age = self.age(observation, now)?;
+        let current = self.current.as_mut()?;
+        if !current.stale && age > self.stale_after {
+            current.stale = true;
+            return Some(TickEvent::BecameStale {
+                sequence: current.msg.sequence,
+                age,
+            });
+        }
+        None
+    }
+
+    /// The plan in force.
+    #[must_use]
+    pub fn current(&self) -> Option<&Current> {
+        self.current.as_ref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ctrail_core::Action;
+    use ctrail_core::mcts::SelectionRule;
+    use ctrail_core::planner::Plan;
+
+    fn msg(sequence: u64, observation: u64, action: Action) -> PlanMsg {
+        let plan = Plan {
+            cycle: sequence,
+            observation,
+            action,
+            c_t: 0.5,
+            rule: SelectionRule::TrustPuct,
+            degraded: None,
+            prior: [0.2; 5],
+            root: Default::default(),
+            predicted: Default::default(),
+            refused_expansions: 0,
+            simulations: 50,
+        };
+        PlanMsg::new(&plan, sequence, Duration::ZERO, false)
+    }
+
+    #[test]
+    fn applies_once_keeps_the_last_marks_stale_and_resumes() {
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        let mut t = PlanTracker::new(ms(500));
+        t.published(0, t0);
+        assert_eq!(t.tick(t0), None);
+        assert_eq!(t.offer(msg(0, 0, Action::Faster)), Ok(Offer::Accepted));
+        assert!(t.has_answer_to(0));
+        let Some(TickEvent::Applied { age, resumed, .. }) = t.tick(t0 + ms(20)) else {
+            panic!("not applied");
+        };
+        assert_eq!((age, resumed), (ms(20), false));
+        // Kept, not applied again.
+        assert_eq!(t.tick(t0 + ms(100)), None);
+        assert_eq!(t.current().unwrap().msg.action(), Ok(Action::Faster));
+        // A re-sent plan and one for an observation never published.
+        assert_eq!(t.offer(msg(0, 0, Action::Faster)), Ok(Offer::Old));
+        assert_eq!(t.offer(msg(9, 9, Action::Idle)), Ok(Offer::Foreign));
+        // Past 500 ms: stale, once.
+        t.published(1, t0 + ms(1000));
+        assert_eq!(
+            t.tick(t0 + ms(600)),
+            Some(TickEvent::BecameStale {
+                sequence: 0,
+                age: ms(600)
+            })
+        );
+        assert_eq!(t.tick(t0 + ms(700)), None);
+        assert!(t.current().unwrap().stale);
+        assert!(!t.has_answer_to(1));
+        // Plans return.
+        assert_eq!(t.offer(msg(0, 1, Action::Slower)), Ok(Offer::Accepted));
+        let Some(TickEvent::Applied { resumed, plan, .. }) = t.tick(t0 + ms(1050)) else {
+            panic!("not applied");
+        };
+        assert!(resumed);
+        assert_eq!(plan.action, Action::Slower);
+        assert!(!t.current().unwrap().stale);
+        // Out-of-order publication records are ignored.
+        t.published(5, t0);
+        assert_eq!(t.offer(msg(1, 5, Action::Idle)), Ok(Offer::Foreign));
+    }
+
+    #[test]
+    fn invalid_plan_bytes_are_refused() {
+        let mut t = PlanTracker::new(Duration::from_secs(1));
+        t.published(0, Instant::now());
+        let mut m = msg(0, 0, Action::Idle);
+        m.action = 17;
+        assert_eq!(t.offer(m), Err(MsgError::Action(17)));
+        assert!(!t.has_answer_to(0));
+    }
+}
