@@ -62,6 +62,9 @@ pub struct DriveConfig {
     pub connect_timeout: Duration,
     /// A plan older than this is marked stale.
     pub stale_after: Duration,
+    /// Keep stepping after a crash or the scenario's end (a soak test of
+    /// the link, not a driving episode).
+    pub run_past_end: bool,
 }
 
 /// Why the episode could not run.
@@ -104,8 +107,9 @@ impl From<IpcError> for DriveError {
 }
 
 /// A lock-step controller re-sends an unanswered observation this often,
-/// for a planner that (re)started after it was sent.
-const RESEND: Duration = Duration::from_millis(500);
+/// in case the planner missed it (the planner answers a repeat with the
+/// same plan, without searching again).
+const RESEND: Duration = Duration::from_secs(2);
 /// Sleep while waiting for a plan or a tick.
 const POLL: Duration = Duration::from_micros(200);
 /// Longest single sleep, so a signal is seen promptly.
@@ -233,8 +237,10 @@ pub fn drive(
                     ));
                     break;
                 }
+                // A planner that (re)started since is handed the
+                // observation from the history when it connects.
+                link::connect(&publisher)?;
                 if last_sent.elapsed() > RESEND {
-                    link::connect(&publisher)?;
                     link::publish(&publisher, msg)?;
                     last_sent = Instant::now();
                 }
@@ -333,7 +339,7 @@ pub fn drive(
             ended = Ending::Signal;
             break;
         }
-        if ends_episode(&outcome) {
+        if ends_episode(&outcome) && !config.run_past_end {
             ended = Ending::Terminated;
             break;
         }

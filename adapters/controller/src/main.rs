@@ -51,6 +51,10 @@ struct Args {
     /// Mark the plan in force stale past this age, ms.
     #[arg(long, default_value_t = 1500)]
     stale_after_ms: u64,
+    /// Keep stepping after a crash or the scenario's end (to exercise the
+    /// link for as long as `--steps` says).
+    #[arg(long)]
+    run_past_end: bool,
     /// Where to write the episode's JSON [default:
     /// out/controller-<scenario>-<seed>.json].
     #[arg(long)]
@@ -93,6 +97,7 @@ fn run(args: &Args) -> Result<(), String> {
         plan_timeout: Duration::from_millis(args.plan_timeout_ms),
         connect_timeout: Duration::from_millis(args.connect_timeout_ms),
         stale_after: Duration::from_millis(args.stale_after_ms),
+        run_past_end: args.run_past_end,
     };
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
