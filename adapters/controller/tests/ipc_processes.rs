@@ -6,6 +6,8 @@
 //! The `ctrail` binary is looked up beside this package's
 //! `ctrail-controller` (same target folder and profile); `cargo test
 //! --workspace` builds both.
+// Test helpers: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used, clippy::indexing_slicing, clippy::panic)]
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader};

@@ -71,7 +71,7 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
     planner_args.deadline = Some(deadline);
     let exit_when_idle = match args.exit_when_idle {
         None => None,
-        Some(s) if s.is_finite() && s >= 0.0 && s < 1e9 => Some(Duration::from_secs_f64(s)),
+        Some(s) if (0.0..1e9).contains(&s) => Some(Duration::from_secs_f64(s)),
         Some(s) => return Err(CliError(format!("--exit-when-idle {s}: give seconds ≥ 0"))),
     };
     let config = ServeConfig {
