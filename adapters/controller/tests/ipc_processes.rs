@@ -472,3 +472,55 @@ fn a_killed_controller_leaves_the_planner_idle_and_sigterm_stops_it_cleanly() {
     stop_cleanly(planner);
     ipc.assert_clean();
 }
+
+#[test]
+fn an_llm_that_never_answers_costs_the_plan_its_deadline_not_more() {
+    // A server that accepts and never replies.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("http://{}/v1", listener.local_addr().unwrap());
+    thread::spawn(move || {
+        let mut held = Vec::new();
+        for stream in listener.incoming().map_while(Result::ok) {
+            held.push(stream);
+        }
+    });
+    let ipc = Ipc::new("d");
+    let planner = serve(
+        &ipc,
+        &["--llm", &url, "--deadline", "0.3", "--samples", "2"],
+    );
+    let json = ipc.dir.join("controller.json");
+    let mut c = controller(
+        &ipc,
+        &[
+            "--steps",
+            "3",
+            "--plan-timeout-ms",
+            "60000",
+            "--out",
+            &json.display().to_string(),
+        ],
+    );
+    let status = c.wait_exit_with("done", LONG);
+    assert!(status.success(), "{}", c.output());
+    planner.wait_for(3, "plan", |l| l.starts_with("plan "), LONG);
+    let lines = planner.output();
+    for line in lines.lines().filter(|l| l.starts_with("plan ")) {
+        assert!(line.contains("missed its deadline"), "{line}");
+        let llm_ms: f64 = line
+            .split("LLM")
+            .nth(1)
+            .and_then(|rest| rest.split_whitespace().next())
+            .and_then(|v| v.parse().ok())
+            .unwrap();
+        assert!((290.0..5000.0).contains(&llm_ms), "{line}");
+    }
+    let result = read_json(&json);
+    for s in result["steps"].as_array().unwrap() {
+        let plan = &s["applied"][0]["plan"];
+        assert_eq!(plan["degraded"], "NoValidAnswer", "{plan}");
+        assert_eq!(plan["rule"], "Ucb1");
+    }
+    stop_cleanly(planner);
+    ipc.assert_clean();
+}
