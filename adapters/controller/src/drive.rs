@@ -269,7 +269,9 @@ pub fn drive(
             {
                 stop = true;
             }
-            if let Err(e) = ports.take_plans(&mut say) {
+            // A planner that (re)started since the step began is handed
+            // this step's observation from the history when it connects.
+            if let Err(e) = link::connect(&publisher).and_then(|()| ports.take_plans(&mut say)) {
                 failure = Some(e);
                 return None;
             }
@@ -302,7 +304,7 @@ pub fn drive(
                     age,
                 }) => {
                     say(format!(
-                        "stale    step {step:>3} tick {tick}: plan {plan_sequence} is {:.0} ms old (> {} ms); keeping its lane and speed targets",
+                        "stale    step {step:>3} tick {tick}: plan {plan_sequence} is {:.1} ms old (> {} ms); keeping its lane and speed targets",
                         age.as_secs_f64() * 1e3,
                         config.stale_after.as_millis()
                     ));
