@@ -165,18 +165,11 @@ pub fn serve(
             on_event(ServeEvent::Resent(msg.sequence));
             continue;
         }
-        let observation = match msg.observation() {
-            Ok(o) => o,
-            Err(e) => {
-                on_event(ServeEvent::Skipped {
-                    sequence: msg.sequence,
-                    why: SkipReason::Malformed(e),
-                });
-                continue;
-            }
-        };
-        let reward = match msg.previous_reward() {
-            Ok(r) => r,
+        let (observation, reward) = match msg
+            .observation()
+            .and_then(|o| Ok((o, msg.previous_reward()?)))
+        {
+            Ok(parsed) => parsed,
             Err(e) => {
                 on_event(ServeEvent::Skipped {
                     sequence: msg.sequence,

@@ -36,3 +36,21 @@ fn conform_fails_with_a_line_per_failure() {
     assert_eq!(lines[1], "0 passed, 1 failed");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn serve_refuses_an_llm_it_cannot_use_before_touching_shared_memory() {
+    let prefix = format!("ctrailcli{}_", std::process::id());
+    let out = ctrail()
+        .args(["serve", "--llm", "ftp://nowhere", "--ipc-prefix", &prefix])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("--llm `ftp://nowhere`"), "{stderr}");
+    let ours = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .count();
+    assert_eq!(ours, 0);
+}

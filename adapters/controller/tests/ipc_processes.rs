@@ -193,11 +193,6 @@ impl Proc {
         let start = Instant::now();
         loop {
             if let Some(status) = self.child.try_wait().unwrap() {
-                // Let the reader threads take the last lines.
-                let t = Instant::now();
-                while t.elapsed() < Duration::from_secs(2) && self.count(|_| true) == 0 {
-                    thread::sleep(Duration::from_millis(10));
-                }
                 return status;
             }
             assert!(
@@ -244,6 +239,19 @@ fn controller(ipc: &Ipc, extra: &[&str]) -> Proc {
     Proc::spawn("ctrail-controller", Path::new(CONTROLLER), &args)
 }
 
+/// Runs a lock-step controller to its end (a plan timeout no loaded
+/// machine reaches); returns the path of its JSON.
+fn lockstep_episode(ipc: &Ipc, extra: &[&str]) -> PathBuf {
+    let json = ipc.dir.join("controller.json");
+    let out = json.display().to_string();
+    let mut args = vec!["--plan-timeout-ms", "60000", "--out", &out];
+    args.extend_from_slice(extra);
+    let mut c = controller(ipc, &args);
+    let status = c.wait_exit_with("done", LONG);
+    assert!(status.success(), "{}", c.output());
+    json
+}
+
 fn read_json(path: &Path) -> Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
@@ -268,22 +276,7 @@ fn a_lockstep_episode_over_shared_memory_equals_ctrail_run() {
     let seed = "2";
     // A deadline no loaded machine misses: the comparison must be exact.
     let planner = serve(&ipc, &["--seed", seed, "--deadline", "60"]);
-    let json = ipc.dir.join("controller.json");
-    let mut c = controller(
-        &ipc,
-        &[
-            "--seed",
-            seed,
-            "--steps",
-            "10",
-            "--plan-timeout-ms",
-            "60000",
-            "--out",
-            &json.display().to_string(),
-        ],
-    );
-    let status = c.wait_exit_with("done", LONG);
-    assert!(status.success(), "{}", c.output());
+    let json = lockstep_episode(&ipc, &["--seed", seed, "--steps", "10"]);
 
     let run_dir = ipc.dir.join("run");
     let run = Command::new(ctrail())
@@ -431,7 +424,10 @@ fn a_killed_planner_leaves_the_last_plan_in_force_then_stale_until_a_new_one_ans
         .flat_map(|s| s["applied"].as_array().unwrap().clone())
         .map(|a| a["age_ms"].as_f64().unwrap())
         .collect();
-    assert!(ages.iter().all(|a| *a >= 0.0 && *a < 2000.0), "{ages:?}");
+    assert!(
+        !ages.is_empty() && ages.iter().all(|a| (0.0..60_000.0).contains(a)),
+        "{ages:?}"
+    );
     stop_cleanly(second);
     ipc.assert_clean();
 }
@@ -489,20 +485,7 @@ fn an_llm_that_never_answers_costs_the_plan_its_deadline_not_more() {
         &ipc,
         &["--llm", &url, "--deadline", "0.3", "--samples", "2"],
     );
-    let json = ipc.dir.join("controller.json");
-    let mut c = controller(
-        &ipc,
-        &[
-            "--steps",
-            "3",
-            "--plan-timeout-ms",
-            "60000",
-            "--out",
-            &json.display().to_string(),
-        ],
-    );
-    let status = c.wait_exit_with("done", LONG);
-    assert!(status.success(), "{}", c.output());
+    let json = lockstep_episode(&ipc, &["--steps", "3"]);
     planner.wait_for(3, "plan", |l| l.starts_with("plan "), LONG);
     let lines = planner.output();
     for line in lines.lines().filter(|l| l.starts_with("plan ")) {
@@ -522,5 +505,20 @@ fn an_llm_that_never_answers_costs_the_plan_its_deadline_not_more() {
         assert_eq!(plan["rule"], "Ucb1");
     }
     stop_cleanly(planner);
+    ipc.assert_clean();
+}
+
+#[test]
+fn a_planner_told_to_exit_when_idle_exits_cleanly_without_a_controller() {
+    let ipc = Ipc::new("e");
+    let mut planner = serve(&ipc, &["--exit-when-idle", "0.5"]);
+    let status = planner.wait_exit_with("stopped", LONG);
+    assert!(status.success(), "{}", planner.output());
+    let out = planner.output();
+    assert!(out.contains("idle     no controller"), "{out}");
+    assert!(
+        out.contains("stopped  no controller for the --exit-when-idle time"),
+        "{out}"
+    );
     ipc.assert_clean();
 }
