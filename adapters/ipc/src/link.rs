@@ -163,6 +163,10 @@ impl Link {
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<Service>()
             .map_err(|e| IpcError::Node(format!("{e:?}")))?;
+        // iceoryx2 installs its SIGINT/SIGTERM handler on first use: use
+        // it now, so a signal from here on is recorded for `wait`, not
+        // fatal.
+        let _ = SignalHandler::last_signal();
         let cleaned_at_start = node.try_cleanup_dead_nodes().cleanups;
         let observations = open_service::<ObservationMsg>(&node, OBSERVATION_SERVICE)?;
         let plans = open_service::<PlanMsg>(&node, PLAN_SERVICE)?;
@@ -189,7 +193,8 @@ impl Link {
     /// Sleeps `dt`, or returns why the process must stop.
     ///
     /// # Errors
-    /// SIGINT or SIGTERM arrived (before or during the sleep).
+    /// SIGINT or SIGTERM arrived since the last call (before or during the
+    /// sleep).
     pub fn wait(&self, dt: Duration) -> Result<(), Stop> {
         // Not `Node::wait`: it reports either signal as the same failure.
         // The node's signal handler (installed when it was created)
