@@ -181,15 +181,16 @@ pub fn serve(
         let follows = episode
             .as_ref()
             .is_some_and(|e| msg.sequence > e.last.sequence);
-        let mut planner = match episode.take() {
-            Some(e) if follows => e.planner,
+        let (mut planner, previous) = match episode.take() {
+            Some(e) if follows => (e.planner, Some((e.last, e.plan))),
             _ => {
                 on_event(ServeEvent::NewEpisode(msg.sequence));
-                Planner::new(
+                let fresh = Planner::new(
                     config.episode.core,
                     config.episode.ablation,
                     config.episode.seed,
-                )
+                );
+                (fresh, None)
             }
         };
         let answered = answer(
@@ -220,10 +221,18 @@ pub fn serve(
                     plan,
                 });
             }
-            Err(why) => on_event(ServeEvent::Skipped {
-                sequence: msg.sequence,
-                why: SkipReason::Planner(why),
-            }),
+            Err(why) => {
+                on_event(ServeEvent::Skipped {
+                    sequence: msg.sequence,
+                    why: SkipReason::Planner(why),
+                });
+                // The episode goes on with the plan it had.
+                episode = previous.map(|(last, plan)| Episode {
+                    planner,
+                    last,
+                    plan,
+                });
+            }
         }
     }
 }
