@@ -105,7 +105,6 @@ fn parse_seconds(text: &str) -> Result<Duration, String> {
 /// The episode the flags and the file describe.
 #[must_use]
 pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
-    let (run, args) = (args, &args.planner);
     let e = &file.episode;
     let defaults = EpisodeConfig::default();
     let mut scene = match e.scene {
@@ -115,16 +114,33 @@ pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
     scene.lanes = e.lanes.unwrap_or(scene.lanes);
     scene.vehicles = e.vehicles.unwrap_or(scene.vehicles);
     scene.density = e.density.unwrap_or(scene.density);
+    EpisodeConfig {
+        scenario: args
+            .scenario
+            .or(e.scenario)
+            .map_or(defaults.scenario, Scenario::from),
+        steps: args.steps.or(e.steps).unwrap_or(defaults.steps),
+        scene,
+        world_model: args
+            .world_model
+            .or(e.world_model)
+            .map_or(defaults.world_model, Into::into),
+        ..planner_config(&args.planner, file)
+    }
+}
+
+/// What the planner flags and the file say of the planner (seed, `M`,
+/// sampling, the core's configuration, ablations); the scene and the
+/// episode's length keep their defaults.
+#[must_use]
+pub fn planner_config(args: &PlannerArgs, file: &FileConfig) -> EpisodeConfig {
+    let e = &file.episode;
+    let defaults = EpisodeConfig::default();
     let samples = args.samples.unwrap_or(file.core.samples).max(1);
     let mut core = file.core;
     core.samples = samples;
     EpisodeConfig {
-        scenario: run
-            .scenario
-            .or(e.scenario)
-            .map_or(defaults.scenario, Scenario::from),
         seed: args.seed.or(e.seed).unwrap_or(defaults.seed),
-        steps: run.steps.or(e.steps).unwrap_or(defaults.steps),
         samples: usize::from(samples),
         temperature: args
             .temperature
@@ -140,11 +156,7 @@ pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
             without_dirichlet: e.without_dirichlet,
             without_adaptive_update: e.without_adaptive_update,
         },
-        scene,
-        world_model: run
-            .world_model
-            .or(e.world_model)
-            .map_or(defaults.world_model, Into::into),
+        ..defaults
     }
 }
 

@@ -4,7 +4,7 @@
 //! (ports, node and services removed), exit code 0.
 
 use super::CliError;
-use super::run::{PlannerArgs, backend, openai_config};
+use super::run::{PlannerArgs, backend, openai_config, planner_config};
 use clap::Args;
 use ctrail_host::episode::{EpisodeConfig, WorldModelSource};
 use ctrail_host::llm::LlmBackend;
@@ -44,27 +44,9 @@ pub struct ServeArgs {
 /// iceoryx2 fails.
 pub fn run(args: &ServeArgs) -> Result<(), CliError> {
     let file = args.planner.file_config()?;
-    let defaults = EpisodeConfig::default();
-    let samples = args.planner.samples.unwrap_or(file.core.samples).max(1);
-    let mut core = file.core;
-    core.samples = samples;
-    let e = &file.episode;
     let episode = EpisodeConfig {
-        seed: args.planner.seed.or(e.seed).unwrap_or(defaults.seed),
-        samples: usize::from(samples),
-        temperature: args
-            .planner
-            .temperature
-            .or(e.temperature)
-            .unwrap_or(defaults.temperature),
-        max_tokens: args
-            .planner
-            .max_tokens
-            .or(e.max_tokens)
-            .unwrap_or(defaults.max_tokens),
-        core,
         world_model: WorldModelSource::Observation,
-        ..defaults
+        ..planner_config(&args.planner, &file)
     };
     let deadline = args.planner.deadline.unwrap_or(DEFAULT_DEADLINE);
     let mut planner_args = args.planner.clone();
