@@ -437,9 +437,12 @@ fn a_killed_controller_leaves_the_planner_idle_and_sigterm_stops_it_cleanly() {
     let ipc = Ipc::new("c");
     let planner = serve(&ipc, &[]);
     planner.wait_for(1, "idle", |l| l.starts_with("idle"), LONG);
+    let json = ipc.dir.join("controller.json").display().to_string();
     let mut c = controller(
         &ipc,
         &[
+            "--out",
+            &json,
             "--mode",
             "realtime",
             "--period-ms",

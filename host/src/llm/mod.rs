@@ -5,6 +5,8 @@
 //! - [`LlmBackend`]: the one trait every backend implements.
 //! - [`openai`]: OpenAI-compatible chat completions over HTTP (rustls).
 //! - [`cache`]: an opt-in on-disk response cache around any backend.
+//! - [`deadline`]: any backend on a thread of its own, cut off at a
+//!   deadline, for a planner that must not wait.
 //!
 //! A backend always answers: a cycle holds exactly `samples` answers, the
 //! failed ones carry their fault, and [`LlmCycle::faults`] lists every fault
