@@ -36,6 +36,28 @@ fn wait_for_plan(plans: &link::PlanSubscriber, observation: u64) -> PlanMsg {
     }
 }
 
+/// This test's files in /dev/shm.
+fn shm(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(Result::ok)
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(prefix))
+        .collect()
+}
+
+/// Removes the test's files however it ends.
+struct Cleanup(String, std::path::PathBuf);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        for n in shm(&self.0) {
+            let _ = std::fs::remove_file(std::path::Path::new("/dev/shm").join(n));
+        }
+        let _ = std::fs::remove_dir_all(&self.1);
+    }
+}
+
 #[test]
 fn refused_observations_are_skipped_and_the_episode_keeps_its_planner() {
     let dir = std::env::temp_dir().join(format!("ctrail-serve-loop-{}", std::process::id()));
@@ -43,6 +65,7 @@ fn refused_observations_are_skipped_and_the_episode_keeps_its_planner() {
         ipc_prefix: format!("ctrailsl{}_", std::process::id()),
         ipc_root: Some(dir.join("iceoryx2")),
     };
+    let _cleanup = Cleanup(ipc.ipc_prefix.clone(), dir.clone());
     let episode = EpisodeConfig {
         world_model: WorldModelSource::Observation,
         ..EpisodeConfig::default()
@@ -132,5 +155,7 @@ fn refused_observations_are_skipped_and_the_episode_keeps_its_planner() {
     );
     drop(plans);
     drop(controller);
-    let _ = std::fs::remove_dir_all(&dir);
+    // Both nodes gone: only iceoryx2's own management file may remain.
+    let left = shm(&ipc.ipc_prefix);
+    assert!(left.iter().all(|n| n.ends_with("global_mgmt")), "{left:?}");
 }

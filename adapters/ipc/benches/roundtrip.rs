@@ -79,6 +79,13 @@ fn main() -> Res<()> {
     );
     println!("load     {} after the runs", load_average());
     let _ = std::fs::remove_dir_all(&dir);
+    // Every node is gone; iceoryx2 keeps its management file per prefix,
+    // and this prefix is used once.
+    for entry in std::fs::read_dir("/dev/shm")?.flatten() {
+        if entry.file_name().to_string_lossy().starts_with(&prefix) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
     Ok(())
 }
 
