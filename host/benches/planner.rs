@@ -123,6 +123,7 @@ fn scene(vehicles: u16, seed: u64) -> Result<Scene, String> {
         lanes: 4,
         vehicles: vehicles - 1,
         density: 2.0,
+        aggressive: None,
     };
     let world: World = spawn_scene(Scenario::Highway, &config, seed).map_err(|e| e.to_string())?;
     if world.vehicles().len() != usize::from(vehicles) {

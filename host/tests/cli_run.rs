@@ -210,6 +210,40 @@ fn sim_with_the_reference_driver_writes_a_scene() {
 }
 
 #[test]
+fn sim_with_aggressive_npcs_reports_their_cut_ins() {
+    let tmp = TempDir::new("sim-aggressive");
+    let out = ctrail()
+        .args(["sim", "--seed", "2", "--policy", "idm", "--steps", "6"])
+        .args(["--aggressive", "0.3"])
+        .arg("--out")
+        .arg(&tmp.0)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("aggressive: 5 of 15 NPCs"), "{stdout}");
+    // Seed 2: an aggressive vehicle is in the ego's lane ahead after step 1.
+    let cut = rows(&stdout).into_iter().find(|r| {
+        r.windows(2)
+            .any(|w| w[0] == "in" && w[1].parse::<f32>().is_ok_and(|g| g < 15.0))
+    });
+    assert!(cut.is_some(), "{stdout}");
+    assert_svg(
+        &tmp.0.join("scene.svg"),
+        "aggressive (cuts in front of the ego)",
+    );
+    let bad = ctrail()
+        .args(["sim", "--aggressive", "1.5", "--steps", "1"])
+        .arg("--out")
+        .arg(&tmp.0)
+        .output()
+        .unwrap();
+    let (_, stderr) = text(&bad);
+    assert!(!bad.status.success());
+    assert!(stderr.contains("--aggressive takes a share"), "{stderr}");
+}
+
+#[test]
 fn sim_runs_every_scenario_and_policy() {
     for scenario in ["highway", "merge", "roundabout", "intersection"] {
         for policy in ["idle", "random", "idm"] {

@@ -1,6 +1,7 @@
 //! Human-like drivers: IDM longitudinal control and MOBIL lane changes
 //! (highway-env `vehicle/behavior.py`, `IDMVehicle`).
 
+use super::aggression::{CutInParams, cut_in_policy};
 use super::controller::{MAX_STEERING_ANGLE, follow_road_local, steering_control_at};
 use super::kinematics::{Control, Driver, Obstacle, Vehicle};
 use super::road::{
@@ -113,6 +114,8 @@ pub struct Scene<'a, const L: usize> {
     pub connected: bool,
     /// Who is on which lane, built from all vehicles and `objects`.
     pub occupancy: &'a LaneOccupancy<L>,
+    /// How aggressive vehicles cut in, when some may.
+    pub cut_in: Option<&'a CutInParams>,
 }
 
 impl<'a, const L: usize> Scene<'a, L> {
@@ -256,7 +259,12 @@ impl<'a, const L: usize> Scene<'a, L> {
         let followed = me.target_lane;
         let mut on_target = follow_road_local(me, self.net);
         if state.enable_lane_change {
-            self.change_lane_policy(me);
+            let cutting = self
+                .cut_in
+                .is_some_and(|c| cut_in_policy(self.net, &self.others, c, me));
+            if !cutting {
+                self.change_lane_policy(me);
+            }
         }
         if me.target_lane != followed {
             on_target = None;

@@ -2,6 +2,7 @@
 //! `vehicle/kinematics.py` `Vehicle`, `vehicle/objects.py` `RoadObject`,
 //! `Obstacle`).
 
+use super::aggression::CutIn;
 use super::road::{LaneId, RoadNetwork, Route};
 use super::{Point, SimError, Vec2};
 use crate::math::{atan, cos, sin, sqrt, tan};
@@ -52,10 +53,14 @@ pub struct IdmState {
     /// Yielding at a regulated intersection (`is_yielding`), with the
     /// regulation rounds spent so (`yield_timer`); `None` when not.
     pub yielding: Option<u16>,
+    /// Cutting in front of the ego ([`CutIn`]; not in highway-env, whose
+    /// drivers are all [`CutIn::Calm`]).
+    #[serde(default)]
+    pub cut_in: CutIn,
 }
 
 impl IdmState {
-    /// A driver with this timer and exponent, lane changes on, not yielding.
+    /// A calm driver with this timer and exponent, lane changes on, not yielding.
     #[must_use]
     pub const fn new(timer: f64, delta: f32) -> Self {
         Self {
@@ -63,6 +68,7 @@ impl IdmState {
             delta,
             enable_lane_change: true,
             yielding: None,
+            cut_in: CutIn::Calm,
         }
     }
 }

@@ -16,6 +16,7 @@
 //! | [`world`] | `Road.act`/`Road.step`, `AbstractEnv.step`/`_simulate` |
 //! | [`reward`] | the `_reward`/`_is_terminated`/`_is_truncated` of `envs/*.py` |
 //! | [`scenario`] | the `_make_road`/`_make_vehicles` of `envs/*.py` |
+//! | [`aggression`] | none: the paper's aggressive NPCs (robustness test) |
 //!
 //! Frame and units as highway-env: `x` along the road, `y` to the right
 //! (screen-down), heading in radians with `0` along `+x`, never wrapped;
@@ -55,6 +56,7 @@
 //! random streams (builders draw from [`Uniform`]; states are reproduced
 //! exactly only from explicit input).
 
+pub mod aggression;
 pub mod behavior;
 pub mod collision;
 pub mod controller;
@@ -68,6 +70,7 @@ pub mod scenario;
 pub mod setup;
 pub mod world;
 
+pub use aggression::{AggressiveConfig, CutIn, CutInParams};
 pub use behavior::IdmParams;
 pub use controller::TargetSpeeds;
 pub use kinematics::{Control, Driver, IdmState, MdpState, Obstacle, Vehicle};

@@ -1,6 +1,7 @@
 //! Scenes by scenario: the seeded initial worlds of highway-env's four
 //! environments with the paper's *seen* and *unseen* settings.
 
+use super::aggression::{AggressiveConfig, make_aggressive};
 use super::scenario::{
     HighwayConfig, spawn_highway, spawn_intersection, spawn_merge, spawn_roundabout,
 };
@@ -23,6 +24,9 @@ pub struct SceneConfig {
     pub vehicles: u16,
     /// highway-env's `vehicles_density`.
     pub density: f32,
+    /// The robustness test's aggressive NPCs, in any scenario; `None`
+    /// (both paper settings) is highway-env's traffic.
+    pub aggressive: Option<AggressiveConfig>,
 }
 
 impl SceneConfig {
@@ -31,13 +35,25 @@ impl SceneConfig {
         lanes: 4,
         vehicles: 15,
         density: 2.0,
+        aggressive: None,
     };
     /// The paper's *unseen* setting: 5 lanes, density 3.0.
     pub const UNSEEN: SceneConfig = SceneConfig {
         lanes: 5,
         vehicles: 20,
         density: 3.0,
+        aggressive: None,
     };
+
+    /// This setting with `share` of the NPCs aggressive (the paper's
+    /// robustness test: [`AggressiveConfig::PAPER`], 30 %).
+    #[must_use]
+    pub const fn with_aggressive(self, share: f32) -> Self {
+        Self {
+            aggressive: Some(AggressiveConfig::with_share(share)),
+            ..self
+        }
+    }
 }
 
 impl Default for SceneConfig {
@@ -65,7 +81,25 @@ pub fn sim_config(scenario: Scenario) -> Result<SimConfig, SimError> {
 }
 
 /// The initial world of `scenario` drawn with `seed` (PCG32 on stream 54).
+/// With [`SceneConfig::aggressive`], the aggressive vehicles are then drawn
+/// from stream 55 of the same seed, so the traffic itself is the same
+/// with and without them.
 pub fn spawn_scene<const N: usize, const L: usize>(
+    scenario: Scenario,
+    scene: &SceneConfig,
+    seed: u64,
+) -> Result<World<N, L>, SimError> {
+    let mut world = spawn_traffic(scenario, scene, seed)?;
+    if let Some(aggressive) = &scene.aggressive {
+        let mut rng = Pcg32::new(seed, 55);
+        let mut uniform = move || uniform01(&mut rng);
+        make_aggressive(&mut world, aggressive, &mut uniform)?;
+    }
+    Ok(world)
+}
+
+/// [`spawn_scene`] without the aggressive vehicles.
+fn spawn_traffic<const N: usize, const L: usize>(
     scenario: Scenario,
     scene: &SceneConfig,
     seed: u64,

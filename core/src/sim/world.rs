@@ -9,6 +9,7 @@
 //! `(i, j > i)` and every vehicle–object pair is tested for collision
 //! (`Road.step`).
 
+use super::aggression::{CutIn, CutInParams};
 use super::behavior::{IdmParams, Scene};
 use super::collision::{Body, diagonal, is_colliding, is_colliding_from};
 use super::controller::{TargetSpeeds, apply_meta_action, controlled_act};
@@ -39,6 +40,10 @@ pub struct SimConfig {
     pub idm: IdmParams,
     /// `neighbour_vehicles_connected_lanes` (false on highway-v0).
     pub neighbour_vehicles_connected_lanes: bool,
+    /// How aggressive vehicles cut in ([`aggression`](super::aggression));
+    /// `None`, highway-env's traffic, leaves every vehicle calm.
+    #[serde(default)]
+    pub cut_in: Option<CutInParams>,
 }
 
 impl Default for SimConfig {
@@ -49,6 +54,7 @@ impl Default for SimConfig {
             target_speeds: TargetSpeeds::HIGHWAY,
             idm: IdmParams::HIGHWAY,
             neighbour_vehicles_connected_lanes: false,
+            cut_in: None,
         }
     }
 }
@@ -172,6 +178,9 @@ impl<const N: usize, const L: usize> World<N, L> {
         }
         if !config.idm.acc_max.is_finite() || !config.idm.lane_change_delay.is_finite() {
             return Err(SimError::NonFinite);
+        }
+        if config.cut_in.is_some_and(|c| !c.is_valid()) {
+            return Err(SimError::InvalidParameter);
         }
         Ok(Self {
             config,
@@ -309,6 +318,27 @@ impl<const N: usize, const L: usize> World<N, L> {
         self.regulation = regulation;
     }
 
+    /// Sets how aggressive vehicles cut in (`None`: none does).
+    pub fn set_cut_in(&mut self, cut_in: Option<CutInParams>) -> Result<(), SimError> {
+        if cut_in.is_some_and(|c| !c.is_valid()) {
+            return Err(SimError::InvalidParameter);
+        }
+        self.config.cut_in = cut_in;
+        Ok(())
+    }
+
+    /// Makes IDM vehicle `k` aggressive ([`CutIn::Armed`]). Fails for the
+    /// ego or a rank out of range.
+    pub fn arm_cut_in(&mut self, k: usize) -> Result<(), SimError> {
+        match self.vehicles.get_mut(k).map(|v| &mut v.driver) {
+            Some(Driver::Idm(s)) => {
+                s.cut_in = CutIn::Armed;
+                Ok(())
+            }
+            _ => Err(SimError::InvalidParameter),
+        }
+    }
+
     /// Removes vehicle `k`, keeping the others' order (`road.vehicles.remove`).
     /// The ego cannot be removed.
     pub fn remove_vehicle(&mut self, k: usize) -> Result<Vehicle, SimError> {
@@ -423,6 +453,7 @@ impl<const N: usize, const L: usize> World<N, L> {
                         params: &self.config.idm,
                         connected: self.config.neighbour_vehicles_connected_lanes,
                         occupancy,
+                        cut_in: self.config.cut_in.as_ref(),
                     };
                     scene.idm_act(me);
                 }
@@ -594,8 +625,8 @@ mod tests {
     fn memory_cost() {
         // The documented figures: update the docs when these change.
         assert_eq!(core::mem::size_of::<Vehicle>(), 136);
-        assert_eq!(core::mem::size_of::<World>(), 6928);
-        assert_eq!(core::mem::size_of::<World<16, 8>>(), 3024);
+        assert_eq!(core::mem::size_of::<World>(), 6944);
+        assert_eq!(core::mem::size_of::<World<16, 8>>(), 3040);
         // The lane index `World::step` keeps on its stack for one step.
         assert_eq!(core::mem::size_of::<LaneOccupancy<32>>(), 6544);
     }

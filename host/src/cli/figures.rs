@@ -10,7 +10,8 @@
 use crate::svg::{Frame, Svg, Swatch, legend};
 use ctrail_core::Action;
 use ctrail_core::planner::TrustReport;
-use ctrail_core::sim::kinematics::{LENGTH, OBSTACLE_SIZE, WIDTH};
+use ctrail_core::sim::CutIn;
+use ctrail_core::sim::kinematics::{Driver, LENGTH, OBSTACLE_SIZE, WIDTH};
 use ctrail_core::sim::{RoadNetwork, World};
 use ctrail_host::episode::EpisodeLog;
 use std::collections::BTreeMap;
@@ -24,6 +25,10 @@ const EGO_EDGE: &str = "#6b0f10";
 const OTHER: &str = "#4c78a8";
 /// Other vehicles' outline.
 const OTHER_EDGE: &str = "#1f3b5c";
+/// Aggressive vehicles' colour (the robustness test's cut-in drivers).
+const AGGRESSIVE: &str = "#9467bd";
+/// Aggressive vehicles' outline.
+const AGGRESSIVE_EDGE: &str = "#4a2d6b";
 /// The reference driver's colour.
 const REFERENCE: &str = "#222222";
 /// Road surface.
@@ -52,6 +57,8 @@ pub struct Body {
     pub heading: f64,
     /// Whether it is the ego.
     pub ego: bool,
+    /// Whether it is an aggressive driver (of the robustness test).
+    pub aggressive: bool,
     /// Whether it has crashed.
     pub crashed: bool,
 }
@@ -85,6 +92,7 @@ impl Snapshot {
                     y: f64::from(v.position.y),
                     heading: f64::from(v.heading),
                     ego: v.id == ego_id,
+                    aggressive: matches!(v.driver, Driver::Idm(s) if s.cut_in != CutIn::Calm),
                     crashed: v.crashed,
                 })
                 .collect(),
@@ -348,6 +356,8 @@ pub fn draw_road(svg: &mut Svg, frame: &Frame, outlines: &[Vec<(f64, f64)>]) {
 pub fn draw_body(svg: &mut Svg, frame: &Frame, b: &Body, filled: bool) {
     let (fill, edge) = if b.ego {
         (EGO, EGO_EDGE)
+    } else if b.aggressive {
+        (AGGRESSIVE, AGGRESSIVE_EDGE)
     } else {
         (OTHER, OTHER_EDGE)
     };
@@ -926,7 +936,7 @@ pub fn scene(
         note,
         r##"fill="#555555""##,
     );
-    let entries = vec![
+    let mut entries = vec![
         (
             Swatch::Box(format!(r#"fill="{EGO}" stroke="{EGO_EDGE}""#)),
             "ego".to_owned(),
@@ -935,6 +945,17 @@ pub fn scene(
             Swatch::Box(format!(r#"fill="{OTHER}" stroke="{OTHER_EDGE}""#)),
             "other vehicles (IDM/MOBIL)".to_owned(),
         ),
+    ];
+    if snapshots
+        .iter()
+        .any(|s| s.bodies.iter().any(|b| b.aggressive))
+    {
+        entries.push((
+            Swatch::Box(format!(r#"fill="{AGGRESSIVE}" stroke="{AGGRESSIVE_EDGE}""#)),
+            "aggressive (cuts in front of the ego)".to_owned(),
+        ));
+    }
+    entries.extend([
         (
             Swatch::Line(format!(
                 r#"stroke="{OTHER}" stroke-width="2" stroke-opacity="0.6""#
@@ -949,7 +970,7 @@ pub fn scene(
             Swatch::Box(r##"fill="#555555" stroke="#000000""##.to_owned()),
             "obstacle".to_owned(),
         ),
-    ];
+    ]);
     legend(&mut svg, 70.0, height - 30.0, inner, &entries);
     svg.finish()
 }

@@ -7,6 +7,7 @@
 
 use super::check::{Checker, Failure, Read, malformed};
 use ctrail_core::Action;
+use ctrail_core::sim::aggression::CutIn;
 use ctrail_core::sim::kinematics::IdmState;
 use ctrail_core::sim::lane::Lane;
 use ctrail_core::sim::regulation::Regulation;
@@ -166,6 +167,7 @@ impl<const N: usize, const L: usize> Trace<N, L> {
                     .and_then(Value::as_bool)
                     .unwrap_or(true),
                 yielding,
+                cut_in: CutIn::Calm,
             })
         };
         Ok(VehicleInit {
