@@ -220,6 +220,15 @@ impl<'a, const L: usize> Scene<'a, L> {
         let Some(Agent::Vehicle(ego)) = ego else {
             return 0.0;
         };
+        self.interaction(self.free_road(delta, ego), ego, front, gap)
+    }
+
+    /// The free-road term of `IDMVehicle.acceleration` for `ego` with
+    /// exponent `delta`: `COMFORT_ACC_MAX (1 - (v / v0)^delta)`, `v0` the
+    /// target speed clipped to the lane's limit (m/s²). It depends on `ego`
+    /// alone, so one decision computes it once for all its accelerations.
+    #[inline(always)]
+    fn free_road(&self, delta: f32, ego: &Vehicle) -> f32 {
         let p = self.params;
         let mut target = ego.target_speed;
         if let Some(lane) = self.net.lane(ego.lane) {
@@ -235,11 +244,24 @@ impl<'a, const L: usize> Scene<'a, L> {
         } else {
             exp(delta * ln(ratio))
         };
-        let mut acc = p.comfort_acc_max * (1.0 - power);
+        p.comfort_acc_max * (1.0 - power)
+    }
+
+    /// `IDMVehicle.acceleration` from its free-road term `free`: minus the
+    /// interaction term with `front`, given its gap when known (m/s²).
+    #[inline(always)]
+    fn interaction(
+        &self,
+        free: f32,
+        ego: &Vehicle,
+        front: Option<Agent<'_>>,
+        gap: Option<f32>,
+    ) -> f32 {
+        let mut acc = free;
         if let Some(front) = front {
             let d = gap.unwrap_or_else(|| self.lane_distance(ego, front.point()));
             let g = self.desired_gap(ego, front) / not_zero(d);
-            acc -= p.comfort_acc_max * (g * g);
+            acc -= self.params.comfort_acc_max * (g * g);
         }
         acc
     }
@@ -258,12 +280,13 @@ impl<'a, const L: usize> Scene<'a, L> {
         // steering and, when it is the current lane, the neighbour search.
         let followed = me.target_lane;
         let mut on_target = follow_road_local(me, self.net);
+        let free = self.free_road(state.delta, me);
         if state.enable_lane_change {
             let cutting = self
                 .cut_in
                 .is_some_and(|c| cut_in_policy(self.net, &self.others, c, me));
             if !cutting {
-                self.change_lane_policy(me);
+                self.change_lane_policy(me, free);
             }
         }
         if me.target_lane != followed {
@@ -277,14 +300,13 @@ impl<'a, const L: usize> Scene<'a, L> {
                 steering_control_at(me, l, at)
             })
             .clamp(-MAX_STEERING_ANGLE, MAX_STEERING_ANGLE);
-        let delta = state.delta;
         let s = on_target.filter(|_| me.lane == me.target_lane).map(|c| c.0);
         let (front, _, gap) = self.neighbours(me, me.lane, s);
-        let mut acc = self.acceleration_with_gap(delta, Some(Agent::Vehicle(me)), front, gap);
+        let mut acc = self.interaction(free, me, front, gap);
         if me.lane != me.target_lane {
             let s = on_target.map(|c| c.0);
             let (front, _, gap) = self.neighbours(me, me.target_lane, s);
-            acc = acc.min(self.acceleration_with_gap(delta, Some(Agent::Vehicle(me)), front, gap));
+            acc = acc.min(self.interaction(free, me, front, gap));
         }
         let acc_max = self.params.acc_max;
         me.action = Control {
@@ -298,7 +320,8 @@ impl<'a, const L: usize> Scene<'a, L> {
     /// ahead; otherwise, once the timer passed `LANE_CHANGE_DELAY`, reset
     /// it and take each side lane (left, then right) that is reachable and
     /// that MOBIL approves, while moving at 1 m/s or more.
-    fn change_lane_policy(&self, me: &mut Vehicle) {
+    /// `free` is `me`'s free-road term ([`Scene::free_road`]).
+    fn change_lane_policy(&self, me: &mut Vehicle, free: f32) {
         let net = self.net;
         if me.lane != me.target_lane {
             let (Some(li), Some(ti)) = (net.index(me.lane), net.index(me.target_lane)) else {
@@ -336,7 +359,7 @@ impl<'a, const L: usize> Scene<'a, L> {
             if abs(me.speed) < 1.0 {
                 continue;
             }
-            if self.mobil(me, side) {
+            if self.mobil(me, side, free) {
                 me.target_lane = side;
             }
         }
@@ -347,7 +370,8 @@ impl<'a, const L: usize> Scene<'a, L> {
     /// route that fixes the lane, only towards it and only if safe for
     /// oneself; otherwise only for an acceleration gain (politeness-weighted
     /// with the followers') of at least `LANE_CHANGE_MIN_ACC_GAIN`.
-    fn mobil(&self, me: &Vehicle, lane: LaneId) -> bool {
+    /// `free` is `me`'s free-road term ([`Scene::free_road`]).
+    fn mobil(&self, me: &Vehicle, lane: LaneId, free: f32) -> bool {
         let Driver::Idm(state) = me.driver else {
             return false;
         };
@@ -360,7 +384,7 @@ impl<'a, const L: usize> Scene<'a, L> {
             return false;
         }
         let (old_preceding, old_following, old_gap) = self.neighbours(me, me.lane, None);
-        let self_pred_a = self.acceleration(delta, this, new_preceding);
+        let self_pred_a = self.interaction(free, me, new_preceding, None);
         let route_lane = me.route.first().and_then(|s| s.id);
         if let Some(route_id) = route_lane {
             let (Some(li), Some(ti)) = (self.net.index(lane), self.net.index(me.target_lane))
@@ -375,7 +399,7 @@ impl<'a, const L: usize> Scene<'a, L> {
                 return false;
             }
         } else {
-            let self_a = self.acceleration_with_gap(delta, this, old_preceding, old_gap);
+            let self_a = self.interaction(free, me, old_preceding, old_gap);
             let mut jerk = self_pred_a - self_a;
             // Accelerations are always finite, so with zero politeness (every
             // -v0 scenario) the followers' terms vanish exactly; skip them.

@@ -889,7 +889,7 @@ impl<const L: usize> LaneOccupancy<L> {
     #[must_use]
     pub fn build(net: &RoadNetwork<L>, vehicles: &[Vehicle], objects: &[Obstacle]) -> Self {
         let mut occ = Self::default();
-        occ.index(net, vehicles, objects, None);
+        occ.index(net, vehicles, objects, None, true);
         occ.locate(net, vehicles);
         occ
     }
@@ -899,24 +899,53 @@ impl<const L: usize> LaneOccupancy<L> {
     /// [`RoadNetwork::closest_lane`]). Both need every vehicle's local
     /// coordinates on every lane, so they share one pass.
     pub fn update(&mut self, net: &RoadNetwork<L>, vehicles: &mut [Vehicle], objects: &[Obstacle]) {
+        self.reassign(net, vehicles, objects, true);
+    }
+
+    /// The lane re-assignment of [`LaneOccupancy::update`] alone, for the
+    /// last frame of a step, whose index nobody reads: the index is left
+    /// incomplete, so a search on it would scan every body instead.
+    pub fn assign_lanes(
+        &mut self,
+        net: &RoadNetwork<L>,
+        vehicles: &mut [Vehicle],
+        objects: &[Obstacle],
+    ) {
+        self.reassign(net, vehicles, objects, false);
+    }
+
+    /// [`LaneOccupancy::update`], re-indexing only with `members`.
+    fn reassign(
+        &mut self,
+        net: &RoadNetwork<L>,
+        vehicles: &mut [Vehicle],
+        objects: &[Obstacle],
+        members: bool,
+    ) {
         if vehicles.len() > MAX_FUSED {
             for v in vehicles.iter_mut() {
                 if let Some(l) = net.closest_lane(v.point(), v.heading) {
                     v.lane = l;
                 }
             }
-            self.index(net, vehicles, objects, None);
-            self.locate(net, vehicles);
+            if members {
+                self.index(net, vehicles, objects, None, true);
+                self.locate(net, vehicles);
+            } else {
+                self.complete = false;
+            }
             return;
         }
         let mut closest = [NO_LANE; MAX_FUSED];
-        self.index(net, vehicles, objects, Some(&mut closest));
+        self.index(net, vehicles, objects, Some(&mut closest), members);
         for (v, &l) in vehicles.iter_mut().zip(closest.iter()) {
             if l != NO_LANE {
                 v.lane = LaneId(l);
             }
         }
-        self.locate(net, vehicles);
+        if members {
+            self.locate(net, vehicles);
+        }
     }
 
     /// Finds each vehicle's neighbours on its current lane: in a lane's
@@ -991,13 +1020,15 @@ impl<const L: usize> LaneOccupancy<L> {
 
     /// Finds every body's lanes (and, into `closest`, each vehicle's
     /// closest lane), then groups the memberships by lane, each lane's in
-    /// body order, and sorts each lane's by abscissa.
+    /// body order, and sorts each lane's by abscissa. Without `members`,
+    /// only the closest lanes are found, and the index is left incomplete.
     fn index(
         &mut self,
         net: &RoadNetwork<L>,
         vehicles: &[Vehicle],
         objects: &[Obstacle],
         mut closest: Option<&mut [u8; MAX_FUSED]>,
+        members: bool,
     ) {
         self.len = 0;
         self.complete = vehicles.len() < usize::from(u8::MAX)
@@ -1006,7 +1037,12 @@ impl<const L: usize> LaneOccupancy<L> {
         let mut found = 0usize;
         let straight = self.flatten(net);
         if straight {
-            found = self.index_straight(vehicles, closest.as_deref_mut(), net.lanes.len());
+            let lanes = net.lanes.len();
+            found = if members {
+                self.index_straight::<true>(vehicles, closest.as_deref_mut(), lanes)
+            } else {
+                self.index_straight::<false>(vehicles, closest.as_deref_mut(), lanes)
+            };
         }
         for (rank, v) in vehicles.iter().enumerate().filter(|_| !straight) {
             let p = v.point();
@@ -1054,13 +1090,19 @@ impl<const L: usize> LaneOccupancy<L> {
                         (on_lane_margin(lane.width, lane.length(), sv, rv), sv)
                     }
                 };
-                found = self.record(found, on, id, who, sv);
+                if members {
+                    found = self.record(found, on, id, who, sv);
+                }
             }
             if let (Some(c), Some((_, l))) =
                 (closest.as_deref_mut().and_then(|c| c.get_mut(rank)), best)
             {
                 *c = l;
             }
+        }
+        if !members {
+            self.complete = false;
+            return;
         }
         for (rank, o) in objects.iter().enumerate() {
             let who = OBJECT | u16::try_from(rank).unwrap_or(0xFF);
@@ -1099,7 +1141,7 @@ impl<const L: usize> LaneOccupancy<L> {
     /// a chunk on a lane compiles to vector instructions (the same IEEE
     /// operations in the same order, element by element).
     #[inline(never)]
-    fn index_straight(
+    fn index_straight<const MEMBERS: bool>(
         &mut self,
         vehicles: &[Vehicle],
         mut closest: Option<&mut [u8; MAX_FUSED]>,
@@ -1117,6 +1159,8 @@ impl<const L: usize> LaneOccupancy<L> {
             }
             let mut best_d = [0.0f32; CHUNK];
             let mut best_lane = [0u8; CHUNK];
+            // The chunk's vehicles, one bit each.
+            let live = u32::MAX >> (32 - chunk.len().min(CHUNK));
             for (k, f) in flat.iter().enumerate() {
                 let id = u8::try_from(k).unwrap_or(NO_LANE);
                 let (s, r, w) = at.on(f);
@@ -1150,14 +1194,28 @@ impl<const L: usize> LaneOccupancy<L> {
                         *bl = if better { id } else { *bl };
                     }
                 }
-                // `on_lane(margin = 1)`.
+                // `on_lane(margin = 1)`, as one bit per vehicle of the chunk:
+                // a vehicle is on one or two of the lanes, so visiting the
+                // set bits records its memberships without a pass over
+                // every (vehicle, lane) pair.
+                if !MEMBERS {
+                    continue;
+                }
                 let mut on = [false; CHUNK];
                 for ((on, &s), &r) in on.iter_mut().zip(&s).zip(&r) {
                     *on = (abs(r) <= f.half_width) & (-VEHICLE_LENGTH <= s) & (s < f.end);
                 }
-                for (i, (&on, &s)) in on.iter().zip(&s).enumerate().take(chunk.len()) {
+                let mut bits = 0u32;
+                for (k, &on) in on.iter().enumerate() {
+                    bits |= u32::from(on) << k;
+                }
+                bits &= live;
+                while bits != 0 {
+                    let i = bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
                     let who = u16::try_from(first + i).unwrap_or(NOBODY);
-                    found = record(list, complete, found, on, Membership { lane: id, who, s });
+                    let s = s.get(i).copied().unwrap_or(f32::NAN);
+                    found = record(list, complete, found, true, Membership { lane: id, who, s });
                 }
             }
             if let Some(closest) = closest.as_deref_mut() {

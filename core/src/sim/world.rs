@@ -364,7 +364,8 @@ impl<const N: usize, const L: usize> World<N, L> {
         let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
         for frame in 0..frames {
             let meta = if frame == 0 { Some(action) } else { None };
-            self.frame_with(Some(ego), meta, &mut occupancy);
+            let more = frame + 1 < frames;
+            self.frame_with(Some(ego), meta, &mut occupancy, more);
         }
         let outcome = reward::evaluate(self, action);
         if let Rules::Intersection(r) = self.rules {
@@ -396,7 +397,7 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// pre-simulation of intersection-v0's reset).
     pub fn idle_frame(&mut self) {
         let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
-        self.frame_with(None, None, &mut occupancy);
+        self.frame_with(None, None, &mut occupancy, false);
     }
 
     /// One frame: the meta-action (first frame only, `DiscreteMetaAction.act`),
@@ -404,17 +405,19 @@ impl<const N: usize, const L: usize> World<N, L> {
     pub fn frame(&mut self, meta: Option<Action>) -> Result<(), SimError> {
         let ego = self.ego_index().ok_or(SimError::NoEgo)?;
         let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
-        self.frame_with(Some(ego), meta, &mut occupancy);
+        self.frame_with(Some(ego), meta, &mut occupancy, false);
         Ok(())
     }
 
     /// [`World::frame`] with the lane index of the current positions,
-    /// which it leaves indexing the new ones.
+    /// which it leaves indexing the new ones when another frame follows
+    /// (`more`), and stale otherwise.
     fn frame_with(
         &mut self,
         ego: Option<usize>,
         meta: Option<Action>,
         occupancy: &mut LaneOccupancy<L>,
+        more: bool,
     ) {
         let dt64 = 1.0 / f64::from(self.config.simulation_frequency);
         let dt = 1.0 / f32::from(self.config.simulation_frequency);
@@ -428,7 +431,11 @@ impl<const N: usize, const L: usize> World<N, L> {
         for v in &mut self.vehicles {
             v.integrate(dt, dt64);
         }
-        occupancy.update(&self.road, &mut self.vehicles, &self.objects);
+        if more {
+            occupancy.update(&self.road, &mut self.vehicles, &self.objects);
+        } else {
+            occupancy.assign_lanes(&self.road, &mut self.vehicles, &self.objects);
+        }
         self.collide(dt);
         self.frames = self.frames.wrapping_add(1);
     }
