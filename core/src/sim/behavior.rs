@@ -321,34 +321,54 @@ impl<'a, const L: usize> Scene<'a, L> {
     /// it and take each side lane (left, then right) that is reachable and
     /// that MOBIL approves, while moving at 1 m/s or more.
     /// `free` is `me`'s free-road term ([`Scene::free_road`]).
+    ///
+    /// Only the timer test runs on every frame; the rest, out of line,
+    /// leaves the registers of `idm_act`'s every-frame path alone.
+    #[inline(always)]
     fn change_lane_policy(&self, me: &mut Vehicle, free: f32) {
-        let net = self.net;
         if me.lane != me.target_lane {
-            let (Some(li), Some(ti)) = (net.index(me.lane), net.index(me.target_lane)) else {
-                return;
-            };
-            if li.same_road(&ti) {
-                for (_, v) in self.others.iter() {
-                    if v.lane != me.target_lane && v.target_lane == me.target_lane {
-                        let d = self.lane_distance(me, v.point());
-                        let d_star = self.desired_gap(me, Agent::Vehicle(v));
-                        if 0.0 < d && d < d_star {
-                            me.target_lane = me.lane;
-                            break;
-                        }
-                    }
-                }
-            }
+            self.abort_lane_change(me);
             return;
         }
-        let Driver::Idm(state) = &mut me.driver else {
+        let Driver::Idm(state) = &me.driver else {
             return;
         };
         // `utils.do_every(delay, timer)` is `delay < timer`.
         if self.params.lane_change_delay >= state.timer || state.timer.is_nan() {
             return;
         }
-        state.timer = 0.0;
+        self.decide_lane_change(me, free);
+    }
+
+    /// The abort of an ongoing lane change, in [`Scene::change_lane_policy`].
+    #[inline(never)]
+    fn abort_lane_change(&self, me: &mut Vehicle) {
+        let net = self.net;
+        let (Some(li), Some(ti)) = (net.index(me.lane), net.index(me.target_lane)) else {
+            return;
+        };
+        if li.same_road(&ti) {
+            for (_, v) in self.others.iter() {
+                if v.lane != me.target_lane && v.target_lane == me.target_lane {
+                    let d = self.lane_distance(me, v.point());
+                    let d_star = self.desired_gap(me, Agent::Vehicle(v));
+                    if 0.0 < d && d < d_star {
+                        me.target_lane = me.lane;
+                        break;
+                    }
+                }
+            }
+        }
+    }
+
+    /// A lane-change decision once the timer passed, in
+    /// [`Scene::change_lane_policy`].
+    #[inline(never)]
+    fn decide_lane_change(&self, me: &mut Vehicle, free: f32) {
+        let net = self.net;
+        if let Driver::Idm(state) = &mut me.driver {
+            state.timer = 0.0;
+        }
         for side in net.side_lanes(me.lane).into_iter().flatten() {
             if !net
                 .lane(side)
@@ -379,10 +399,10 @@ impl<'a, const L: usize> Scene<'a, L> {
         let delta = state.delta;
         let this = Some(Agent::Vehicle(me));
         let (new_preceding, new_following, _) = self.neighbours(me, lane, None);
-        let new_following_pred_a = self.acceleration(delta, new_following, this);
-        if new_following_pred_a < -p.lane_change_max_braking_imposed {
-            return false;
-        }
+        // Every criterion is a pure test that must pass, so their order
+        // does not change the outcome: the new follower's (its own IDM
+        // power) goes last, as the cheap gain test rejects most changes.
+        let new_following_pred_a = || self.acceleration(delta, new_following, this);
         let (old_preceding, old_following, old_gap) = self.neighbours(me, me.lane, None);
         let self_pred_a = self.interaction(free, me, new_preceding, None);
         let route_lane = me.route.first().and_then(|s| s.id);
@@ -408,12 +428,15 @@ impl<'a, const L: usize> Scene<'a, L> {
                 let old_following_a = self.acceleration(delta, old_following, this);
                 let old_following_pred_a = self.acceleration(delta, old_following, old_preceding);
                 jerk += p.politeness
-                    * (new_following_pred_a - new_following_a + old_following_pred_a
+                    * (new_following_pred_a() - new_following_a + old_following_pred_a
                         - old_following_a);
             }
             if jerk < p.lane_change_min_acc_gain {
                 return false;
             }
+        }
+        if new_following_pred_a() < -p.lane_change_max_braking_imposed {
+            return false;
         }
         true
     }

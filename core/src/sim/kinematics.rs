@@ -5,7 +5,7 @@
 use super::aggression::CutIn;
 use super::road::{LaneId, RoadNetwork, Route};
 use super::{Point, SimError, Vec2};
-use crate::math::{atan, cos, sin, sqrt, tan};
+use crate::math::{atan, sqrt, tan};
 use serde::{Deserialize, Serialize};
 
 /// `Vehicle.LENGTH` (m).
@@ -226,7 +226,7 @@ impl Vehicle {
         } else {
             let tan_beta = 0.5 * tan(steering);
             let h = self.heading + atan(tan_beta);
-            (Vec2::new(cos(h), sin(h)), tan_beta)
+            (Vec2::from_angle(h), tan_beta)
         };
         self.advance(Vec2::new(
             self.speed * motion.x * dt,

@@ -120,7 +120,8 @@ impl Vec2 {
     #[inline]
     #[must_use]
     pub fn from_angle(angle: f32) -> Self {
-        Self::new(crate::math::cos(angle), crate::math::sin(angle))
+        let (sin, cos) = crate::math::sin_cos(angle);
+        Self::new(cos, sin)
     }
 
     /// Both components finite.
