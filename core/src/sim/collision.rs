@@ -45,6 +45,7 @@ impl Body {
     /// rear-left, rear-right, front-right, front-left in the body frame
     /// `(-l/2, -w/2), (-l/2, +w/2), (+l/2, +w/2), (+l/2, -w/2)`.
     #[must_use]
+    #[inline]
     pub fn corners(&self) -> [Vec2; 4] {
         let Vec2 { x: c, y: s } = self.direction;
         let (hl, hw) = (self.length / 2.0, self.width / 2.0);
@@ -83,6 +84,7 @@ pub fn is_colliding(a: &Body, b: &Body, dt: f32) -> Contact {
 /// [`is_colliding`] given `a`'s corners, which one body tested against
 /// several computes once.
 #[must_use]
+#[inline]
 pub fn is_colliding_from(a: &Body, a_corners: &[Vec2; 4], b: &Body, dt: f32) -> Contact {
     if (b.position - a.position).norm() > (a.diagonal() + b.diagonal()) / 2.0 + a.speed * dt {
         return Contact::default();
@@ -122,6 +124,7 @@ fn interval_distance(min_a: f32, max_a: f32, min_b: f32, max_b: f32) -> f32 {
 /// translation along the axis of least overlap, oriented from `b`'s centre
 /// towards `a`'s.
 #[must_use]
+#[inline]
 pub fn polygons_intersecting(a: &[Vec2; 4], b: &[Vec2; 4], disp_a: Vec2, disp_b: Vec2) -> Contact {
     let mut intersecting = true;
     let mut will_intersect = true;

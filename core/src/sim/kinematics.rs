@@ -188,6 +188,7 @@ impl Vehicle {
     /// `Vehicle.clip_actions`: a crashed vehicle steers straight and
     /// brakes with `-speed`; the acceleration is limited so the speed
     /// returns within `[MIN_SPEED, MAX_SPEED]`.
+    #[inline]
     pub fn clip_actions(&mut self) {
         if self.crashed {
             self.action.steering = 0.0;
@@ -213,6 +214,7 @@ impl Vehicle {
 
     /// [`Vehicle::step`] without the lane re-assignment, which the world
     /// does for all vehicles at once ([`LaneOccupancy::update`](super::road::LaneOccupancy::update)).
+    #[inline]
     pub fn integrate(&mut self, dt: f32, dt64: f64) {
         if let Driver::Idm(s) = &mut self.driver {
             s.timer += dt64;

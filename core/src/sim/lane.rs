@@ -247,6 +247,7 @@ impl Lane {
 
     /// World position of local coordinates `(s, r)` (`position`).
     #[must_use]
+    #[inline]
     pub fn position(&self, s: f32, r: f32) -> Vec2 {
         match &self.shape {
             LaneShape::Straight(l) => l.position(s, r),
@@ -277,6 +278,7 @@ impl Lane {
 
     /// Heading of the lane at abscissa `s` (rad) (`heading_at`).
     #[must_use]
+    #[inline]
     pub fn heading_at(&self, s: f32) -> f32 {
         match &self.shape {
             LaneShape::Straight(l) => l.heading,

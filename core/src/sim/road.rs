@@ -1258,14 +1258,28 @@ impl<const L: usize> LaneOccupancy<L> {
             *c = start;
             start += count;
         }
-        for m in found {
-            if let Some(c) = next.get_mut(usize::from(m.lane)) {
-                let at = usize::from(*c);
-                if let (Some(s), Some(w)) = (self.s.get_mut(at), self.who.get_mut(at)) {
-                    *s = m.s;
-                    *w = m.who;
+        // Up to 16 vehicles and no object, the memberships come lane after
+        // lane already (see `index_straight`): the counting sort keeps them
+        // where they are.
+        if found
+            .windows(2)
+            .all(|w| matches!(w, [a, b] if a.lane <= b.lane))
+        {
+            let slots = self.s.iter_mut().zip(self.who.iter_mut());
+            for ((s, w), m) in slots.zip(found) {
+                *s = m.s;
+                *w = m.who;
+            }
+        } else {
+            for m in found {
+                if let Some(c) = next.get_mut(usize::from(m.lane)) {
+                    let at = usize::from(*c);
+                    if let (Some(s), Some(w)) = (self.s.get_mut(at), self.who.get_mut(at)) {
+                        *s = m.s;
+                        *w = m.who;
+                    }
+                    *c += 1;
                 }
-                *c += 1;
             }
         }
         self.len = usize::from(start);

@@ -443,24 +443,36 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// `Road.act()`: each vehicle decides in list order, seeing the others
     /// as they are, decisions of this frame included.
     fn act(&mut self, occupancy: &LaneOccupancy<L>) {
-        for k in 0..self.vehicles.len() {
-            let Some((before, rest)) = self.vehicles.split_at_mut_checked(k) else {
+        let Self {
+            vehicles,
+            road,
+            objects,
+            config,
+            ..
+        } = self;
+        // What every IDM decision of the frame shares; each gets its others.
+        let shared = Scene {
+            net: road,
+            others: Others::around(&[], &[]),
+            objects,
+            params: &config.idm,
+            connected: config.neighbour_vehicles_connected_lanes,
+            occupancy,
+            cut_in: config.cut_in.as_ref(),
+        };
+        for k in 0..vehicles.len() {
+            let Some((before, rest)) = vehicles.split_at_mut_checked(k) else {
                 continue;
             };
             let Some((me, after)) = rest.split_first_mut() else {
                 continue;
             };
             match me.driver {
-                Driver::Mdp(_) => controlled_act(me, &self.road),
+                Driver::Mdp(_) => controlled_act(me, road),
                 Driver::Idm(_) => {
                     let scene = Scene {
-                        net: &self.road,
                         others: Others::around(before, after),
-                        objects: &self.objects,
-                        params: &self.config.idm,
-                        connected: self.config.neighbour_vehicles_connected_lanes,
-                        occupancy,
-                        cut_in: self.config.cut_in.as_ref(),
+                        ..shared
                     };
                     scene.idm_act(me);
                 }
