@@ -889,9 +889,15 @@ impl<const L: usize> LaneOccupancy<L> {
     #[must_use]
     pub fn build(net: &RoadNetwork<L>, vehicles: &[Vehicle], objects: &[Obstacle]) -> Self {
         let mut occ = Self::default();
-        occ.index(net, vehicles, objects, None, true);
-        occ.locate(net, vehicles);
+        occ.rebuild(net, vehicles, objects);
         occ
+    }
+
+    /// [`LaneOccupancy::build`] in place, reusing this index's storage
+    /// rather than returning a new one (6.5 kB at `L = 32`) by value.
+    pub fn rebuild(&mut self, net: &RoadNetwork<L>, vehicles: &[Vehicle], objects: &[Obstacle]) {
+        self.index(net, vehicles, objects, None, true);
+        self.locate(net, vehicles);
     }
 
     /// Re-indexes after the vehicles moved, and re-assigns each vehicle's

@@ -361,7 +361,8 @@ impl<const N: usize, const L: usize> World<N, L> {
         let ego = self.ego_index().ok_or(SimError::NoEgo)?;
         self.time += 1.0 / f32::from(self.config.policy_frequency);
         let frames = self.config.frames_per_step();
-        let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
+        let mut occupancy = LaneOccupancy::default();
+        occupancy.rebuild(&self.road, &self.vehicles, &self.objects);
         for frame in 0..frames {
             let meta = if frame == 0 { Some(action) } else { None };
             let more = frame + 1 < frames;
