@@ -192,15 +192,21 @@ fn a_config_file_is_read_and_its_typos_are_refused() {
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
+/// `ctrail sim ARGS --out DIR`.
+fn sim(args: &[&str], dir: &Path) -> Output {
+    ctrail()
+        .arg("sim")
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn sim_with_the_reference_driver_writes_a_scene() {
     let tmp = TempDir::new("sim");
-    let out = ctrail()
-        .args(["sim", "--policy", "idm", "--steps", "5"])
-        .arg("--out")
-        .arg(&tmp.0)
-        .output()
-        .unwrap();
+    let out = sim(&["--policy", "idm", "--steps", "5"], &tmp.0);
     let (stdout, stderr) = text(&out);
     assert!(out.status.success(), "{stdout}\n{stderr}");
     let table = rows(&stdout);
@@ -212,13 +218,8 @@ fn sim_with_the_reference_driver_writes_a_scene() {
 #[test]
 fn sim_with_aggressive_npcs_reports_their_cut_ins() {
     let tmp = TempDir::new("sim-aggressive");
-    let out = ctrail()
-        .args(["sim", "--seed", "2", "--policy", "idm", "--steps", "6"])
-        .args(["--aggressive", "0.3"])
-        .arg("--out")
-        .arg(&tmp.0)
-        .output()
-        .unwrap();
+    let args = ["--seed", "2", "--policy", "idm", "--steps", "6"];
+    let out = sim(&[&args[..], &["--aggressive", "0.3"]].concat(), &tmp.0);
     let (stdout, stderr) = text(&out);
     assert!(out.status.success(), "{stdout}\n{stderr}");
     assert!(stdout.contains("aggressive: 5 of 15 NPCs"), "{stdout}");
@@ -232,12 +233,7 @@ fn sim_with_aggressive_npcs_reports_their_cut_ins() {
         &tmp.0.join("scene.svg"),
         "aggressive (cuts in front of the ego)",
     );
-    let bad = ctrail()
-        .args(["sim", "--aggressive", "1.5", "--steps", "1"])
-        .arg("--out")
-        .arg(&tmp.0)
-        .output()
-        .unwrap();
+    let bad = sim(&["--aggressive", "1.5", "--steps", "1"], &tmp.0);
     let (_, stderr) = text(&bad);
     assert!(!bad.status.success());
     assert!(stderr.contains("--aggressive takes a share"), "{stderr}");
@@ -248,20 +244,8 @@ fn sim_runs_every_scenario_and_policy() {
     for scenario in ["highway", "merge", "roundabout", "intersection"] {
         for policy in ["idle", "random", "idm"] {
             let tmp = TempDir::new(&format!("sim-{scenario}-{policy}"));
-            let out = ctrail()
-                .args([
-                    "sim",
-                    "--scenario",
-                    scenario,
-                    "--policy",
-                    policy,
-                    "--steps",
-                    "4",
-                ])
-                .arg("--out")
-                .arg(&tmp.0)
-                .output()
-                .unwrap();
+            let args = ["--scenario", scenario, "--policy", policy, "--steps", "4"];
+            let out = sim(&args, &tmp.0);
             let (stdout, stderr) = text(&out);
             assert!(
                 out.status.success(),
