@@ -3,7 +3,7 @@
 //! ego's discrete meta-actions of `MDPVehicle`).
 
 use super::kinematics::{Control, Driver, LENGTH, Vehicle};
-use super::lane::Lane;
+use super::lane::{Lane, LaneShape};
 use super::road::RoadNetwork;
 use super::{SimError, not_zero};
 use crate::Action;
@@ -139,6 +139,9 @@ pub fn steering_control(v: &Vehicle, target: &Lane) -> f32 {
 #[inline(always)]
 #[must_use]
 pub fn steering_control_at(v: &Vehicle, target: &Lane, (s, r): (f32, f32)) -> f32 {
+    if let Some(steering) = centred_steering(v, target, r) {
+        return steering;
+    }
     let s_next = s + v.speed * TAU_PURSUIT;
     let future_heading = target.heading_at(s_next);
     let lateral_speed_command = -KP_LATERAL * r;
@@ -153,6 +156,34 @@ pub fn steering_control_at(v: &Vehicle, target: &Lane, (s, r): (f32, f32)) -> f3
     let u = (LENGTH / 2.0 / speed * heading_rate_command).clamp(-1.0, 1.0);
     let steering = odd_at_zero(2.0 * u / sqrt(1.0 - u * u), atan);
     steering.clamp(-MAX_STEERING_ANGLE, MAX_STEERING_ANGLE)
+}
+
+/// [`steering_control_at`] for a vehicle on the centre line of a straight
+/// lane (`r = ±0`) heading exactly along it: most vehicles, most of the
+/// time. Every term is then a signed zero, and so is the result; a
+/// product of zeros has the sign a quotient of them would, and `asin`,
+/// `atan`, the square root of 1, the clips and `wrap_to_pi` leave a zero
+/// as it is, so multiplications give the very bits of the full law
+/// without its divisions. `None` when the vehicle is not so placed.
+#[inline(always)]
+fn centred_steering(v: &Vehicle, target: &Lane, r: f32) -> Option<f32> {
+    let LaneShape::Straight(lane) = &target.shape else {
+        return None;
+    };
+    let speed = not_zero(v.speed);
+    if r != 0.0 || !speed.is_finite() {
+        return None;
+    }
+    // `heading_command` is `asin(clip(lateral_speed_command / speed))`.
+    let heading_command = (-KP_LATERAL * r) * speed;
+    let heading_error = (lane.heading + heading_command) - v.heading;
+    if heading_error != 0.0 {
+        return None;
+    }
+    // `u` is `clip(LENGTH / 2 / speed * heading_rate_command)`; the
+    // steering `atan(2 u / sqrt(1 - u²))`.
+    let u = speed * (KP_HEADING * heading_error);
+    Some(2.0 * u)
 }
 
 /// `f(x)` for an odd `f` with `f(±0) = ±0` (`asin`, `atan`), without the
