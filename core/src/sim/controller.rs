@@ -297,6 +297,61 @@ pub fn apply_meta_action<const L: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sim::kinematics::IdmState;
+    use crate::sim::road::{LaneId, Route};
+    use crate::sim::{Vec2, kinematics::Control};
+
+    fn vehicle(heading: f32, speed: f32) -> Vehicle {
+        Vehicle {
+            id: 1,
+            position: Vec2::new(10.0, 0.0),
+            position_carry: Vec2::default(),
+            heading,
+            direction: Vec2::from_angle(heading),
+            speed,
+            lane: LaneId(0),
+            target_lane: LaneId(0),
+            target_speed: speed,
+            route: Route::empty(),
+            action: Control::default(),
+            crashed: false,
+            impact: None,
+            driver: Driver::Idm(IdmState::new(0.0, 4.0)),
+        }
+    }
+
+    #[test]
+    fn centred_steering_has_the_bits_of_the_full_law() {
+        // A sine lane of zero amplitude has the straight lane's heading
+        // everywhere, but takes the full law: the two must agree bit for bit.
+        let ends = [
+            (Vec2::new(0.0, 0.0), Vec2::new(100.0, 0.0)),
+            (Vec2::new(0.0, 0.0), Vec2::new(0.0, 100.0)),
+            (Vec2::new(0.0, 0.0), Vec2::new(-100.0, 0.0)),
+            (Vec2::new(1.0, 2.0), Vec2::new(31.0, 42.0)),
+        ];
+        let speeds = [25.0, 0.005, 1e-3, 0.0, -0.0, -3.0, -0.004, 40.0];
+        let mut centred = 0;
+        for (a, b) in ends {
+            let straight = Lane::straight(a, b, 30.0).unwrap();
+            let sine = Lane::sine(a, b, 0.0, 0.3, 0.7, 30.0).unwrap();
+            let heading = straight.heading_at(0.0);
+            assert_eq!(sine.heading_at(12.0).to_bits(), heading.to_bits());
+            for speed in speeds {
+                for r in [0.0, -0.0, 1e-7] {
+                    for h in [heading, heading + 1e-6] {
+                        let v = vehicle(h, speed);
+                        let fast = steering_control_at(&v, &straight, (12.0, r));
+                        let full = steering_control_at(&v, &sine, (12.0, r));
+                        assert_eq!(fast.to_bits(), full.to_bits(), "{a:?} {speed} {r} {h}");
+                        centred += usize::from(centred_steering(&v, &straight, r).is_some());
+                    }
+                }
+            }
+        }
+        // Both signs of every zero were met on the shortcut.
+        assert_eq!(centred, ends.len() * speeds.len() * 2);
+    }
 
     #[test]
     fn rounding_is_numpy_like() {
