@@ -192,15 +192,21 @@ fn a_config_file_is_read_and_its_typos_are_refused() {
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
+/// `ctrail sim ARGS --out DIR`.
+fn sim(args: &[&str], dir: &Path) -> Output {
+    ctrail()
+        .arg("sim")
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn sim_with_the_reference_driver_writes_a_scene() {
     let tmp = TempDir::new("sim");
-    let out = ctrail()
-        .args(["sim", "--policy", "idm", "--steps", "5"])
-        .arg("--out")
-        .arg(&tmp.0)
-        .output()
-        .unwrap();
+    let out = sim(&["--policy", "idm", "--steps", "5"], &tmp.0);
     let (stdout, stderr) = text(&out);
     assert!(out.status.success(), "{stdout}\n{stderr}");
     let table = rows(&stdout);
@@ -210,24 +216,36 @@ fn sim_with_the_reference_driver_writes_a_scene() {
 }
 
 #[test]
+fn sim_with_aggressive_npcs_reports_their_cut_ins() {
+    let tmp = TempDir::new("sim-aggressive");
+    let args = ["--seed", "2", "--policy", "idm", "--steps", "6"];
+    let out = sim(&[&args[..], &["--aggressive", "0.3"]].concat(), &tmp.0);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("aggressive: 5 of 15 NPCs"), "{stdout}");
+    // Seed 2: an aggressive vehicle is in the ego's lane ahead after step 1.
+    let cut = rows(&stdout).into_iter().find(|r| {
+        r.windows(2)
+            .any(|w| w[0] == "in" && w[1].parse::<f32>().is_ok_and(|g| g < 15.0))
+    });
+    assert!(cut.is_some(), "{stdout}");
+    assert_svg(
+        &tmp.0.join("scene.svg"),
+        "aggressive (cuts in front of the ego)",
+    );
+    let bad = sim(&["--aggressive", "1.5", "--steps", "1"], &tmp.0);
+    let (_, stderr) = text(&bad);
+    assert!(!bad.status.success());
+    assert!(stderr.contains("--aggressive takes a share"), "{stderr}");
+}
+
+#[test]
 fn sim_runs_every_scenario_and_policy() {
     for scenario in ["highway", "merge", "roundabout", "intersection"] {
         for policy in ["idle", "random", "idm"] {
             let tmp = TempDir::new(&format!("sim-{scenario}-{policy}"));
-            let out = ctrail()
-                .args([
-                    "sim",
-                    "--scenario",
-                    scenario,
-                    "--policy",
-                    policy,
-                    "--steps",
-                    "4",
-                ])
-                .arg("--out")
-                .arg(&tmp.0)
-                .output()
-                .unwrap();
+            let args = ["--scenario", scenario, "--policy", policy, "--steps", "4"];
+            let out = sim(&args, &tmp.0);
             let (stdout, stderr) = text(&out);
             assert!(
                 out.status.success(),

@@ -1,6 +1,7 @@
 //! Human-like drivers: IDM longitudinal control and MOBIL lane changes
 //! (highway-env `vehicle/behavior.py`, `IDMVehicle`).
 
+use super::aggression::{CutInParams, cut_in_policy};
 use super::controller::{MAX_STEERING_ANGLE, follow_road_local, steering_control_at};
 use super::kinematics::{Control, Driver, Obstacle, Vehicle};
 use super::road::{
@@ -113,6 +114,8 @@ pub struct Scene<'a, const L: usize> {
     pub connected: bool,
     /// Who is on which lane, built from all vehicles and `objects`.
     pub occupancy: &'a LaneOccupancy<L>,
+    /// How aggressive vehicles cut in, when some may.
+    pub cut_in: Option<&'a CutInParams>,
 }
 
 impl<'a, const L: usize> Scene<'a, L> {
@@ -217,6 +220,15 @@ impl<'a, const L: usize> Scene<'a, L> {
         let Some(Agent::Vehicle(ego)) = ego else {
             return 0.0;
         };
+        self.interaction(self.free_road(delta, ego), ego, front, gap)
+    }
+
+    /// The free-road term of `IDMVehicle.acceleration` for `ego` with
+    /// exponent `delta`: `COMFORT_ACC_MAX (1 - (v / v0)^delta)`, `v0` the
+    /// target speed clipped to the lane's limit (m/s²). It depends on `ego`
+    /// alone, so one decision computes it once for all its accelerations.
+    #[inline(always)]
+    fn free_road(&self, delta: f32, ego: &Vehicle) -> f32 {
         let p = self.params;
         let mut target = ego.target_speed;
         if let Some(lane) = self.net.lane(ego.lane) {
@@ -232,11 +244,24 @@ impl<'a, const L: usize> Scene<'a, L> {
         } else {
             exp(delta * ln(ratio))
         };
-        let mut acc = p.comfort_acc_max * (1.0 - power);
+        p.comfort_acc_max * (1.0 - power)
+    }
+
+    /// `IDMVehicle.acceleration` from its free-road term `free`: minus the
+    /// interaction term with `front`, given its gap when known (m/s²).
+    #[inline(always)]
+    fn interaction(
+        &self,
+        free: f32,
+        ego: &Vehicle,
+        front: Option<Agent<'_>>,
+        gap: Option<f32>,
+    ) -> f32 {
+        let mut acc = free;
         if let Some(front) = front {
             let d = gap.unwrap_or_else(|| self.lane_distance(ego, front.point()));
             let g = self.desired_gap(ego, front) / not_zero(d);
-            acc -= p.comfort_acc_max * (g * g);
+            acc -= self.params.comfort_acc_max * (g * g);
         }
         acc
     }
@@ -255,8 +280,14 @@ impl<'a, const L: usize> Scene<'a, L> {
         // steering and, when it is the current lane, the neighbour search.
         let followed = me.target_lane;
         let mut on_target = follow_road_local(me, self.net);
+        let free = self.free_road(state.delta, me);
         if state.enable_lane_change {
-            self.change_lane_policy(me);
+            let cutting = self
+                .cut_in
+                .is_some_and(|c| cut_in_policy(self.net, &self.others, c, me));
+            if !cutting {
+                self.change_lane_policy(me, free);
+            }
         }
         if me.target_lane != followed {
             on_target = None;
@@ -269,14 +300,13 @@ impl<'a, const L: usize> Scene<'a, L> {
                 steering_control_at(me, l, at)
             })
             .clamp(-MAX_STEERING_ANGLE, MAX_STEERING_ANGLE);
-        let delta = state.delta;
         let s = on_target.filter(|_| me.lane == me.target_lane).map(|c| c.0);
         let (front, _, gap) = self.neighbours(me, me.lane, s);
-        let mut acc = self.acceleration_with_gap(delta, Some(Agent::Vehicle(me)), front, gap);
+        let mut acc = self.interaction(free, me, front, gap);
         if me.lane != me.target_lane {
             let s = on_target.map(|c| c.0);
             let (front, _, gap) = self.neighbours(me, me.target_lane, s);
-            acc = acc.min(self.acceleration_with_gap(delta, Some(Agent::Vehicle(me)), front, gap));
+            acc = acc.min(self.interaction(free, me, front, gap));
         }
         let acc_max = self.params.acc_max;
         me.action = Control {
@@ -290,34 +320,55 @@ impl<'a, const L: usize> Scene<'a, L> {
     /// ahead; otherwise, once the timer passed `LANE_CHANGE_DELAY`, reset
     /// it and take each side lane (left, then right) that is reachable and
     /// that MOBIL approves, while moving at 1 m/s or more.
-    fn change_lane_policy(&self, me: &mut Vehicle) {
-        let net = self.net;
+    /// `free` is `me`'s free-road term ([`Scene::free_road`]).
+    ///
+    /// Only the timer test runs on every frame; the rest, out of line,
+    /// leaves the registers of `idm_act`'s every-frame path alone.
+    #[inline(always)]
+    fn change_lane_policy(&self, me: &mut Vehicle, free: f32) {
         if me.lane != me.target_lane {
-            let (Some(li), Some(ti)) = (net.index(me.lane), net.index(me.target_lane)) else {
-                return;
-            };
-            if li.same_road(&ti) {
-                for (_, v) in self.others.iter() {
-                    if v.lane != me.target_lane && v.target_lane == me.target_lane {
-                        let d = self.lane_distance(me, v.point());
-                        let d_star = self.desired_gap(me, Agent::Vehicle(v));
-                        if 0.0 < d && d < d_star {
-                            me.target_lane = me.lane;
-                            break;
-                        }
-                    }
-                }
-            }
+            self.abort_lane_change(me);
             return;
         }
-        let Driver::Idm(state) = &mut me.driver else {
+        let Driver::Idm(state) = &me.driver else {
             return;
         };
         // `utils.do_every(delay, timer)` is `delay < timer`.
         if self.params.lane_change_delay >= state.timer || state.timer.is_nan() {
             return;
         }
-        state.timer = 0.0;
+        self.decide_lane_change(me, free);
+    }
+
+    /// The abort of an ongoing lane change, in [`Scene::change_lane_policy`].
+    #[inline(never)]
+    fn abort_lane_change(&self, me: &mut Vehicle) {
+        let net = self.net;
+        let (Some(li), Some(ti)) = (net.index(me.lane), net.index(me.target_lane)) else {
+            return;
+        };
+        if li.same_road(&ti) {
+            for (_, v) in self.others.iter() {
+                if v.lane != me.target_lane && v.target_lane == me.target_lane {
+                    let d = self.lane_distance(me, v.point());
+                    let d_star = self.desired_gap(me, Agent::Vehicle(v));
+                    if 0.0 < d && d < d_star {
+                        me.target_lane = me.lane;
+                        break;
+                    }
+                }
+            }
+        }
+    }
+
+    /// A lane-change decision once the timer passed, in
+    /// [`Scene::change_lane_policy`].
+    #[inline(never)]
+    fn decide_lane_change(&self, me: &mut Vehicle, free: f32) {
+        let net = self.net;
+        if let Driver::Idm(state) = &mut me.driver {
+            state.timer = 0.0;
+        }
         for side in net.side_lanes(me.lane).into_iter().flatten() {
             if !net
                 .lane(side)
@@ -328,7 +379,7 @@ impl<'a, const L: usize> Scene<'a, L> {
             if abs(me.speed) < 1.0 {
                 continue;
             }
-            if self.mobil(me, side) {
+            if self.mobil(me, side, free) {
                 me.target_lane = side;
             }
         }
@@ -339,7 +390,8 @@ impl<'a, const L: usize> Scene<'a, L> {
     /// route that fixes the lane, only towards it and only if safe for
     /// oneself; otherwise only for an acceleration gain (politeness-weighted
     /// with the followers') of at least `LANE_CHANGE_MIN_ACC_GAIN`.
-    fn mobil(&self, me: &Vehicle, lane: LaneId) -> bool {
+    /// `free` is `me`'s free-road term ([`Scene::free_road`]).
+    fn mobil(&self, me: &Vehicle, lane: LaneId, free: f32) -> bool {
         let Driver::Idm(state) = me.driver else {
             return false;
         };
@@ -347,12 +399,12 @@ impl<'a, const L: usize> Scene<'a, L> {
         let delta = state.delta;
         let this = Some(Agent::Vehicle(me));
         let (new_preceding, new_following, _) = self.neighbours(me, lane, None);
-        let new_following_pred_a = self.acceleration(delta, new_following, this);
-        if new_following_pred_a < -p.lane_change_max_braking_imposed {
-            return false;
-        }
+        // Every criterion is a pure test that must pass, so their order
+        // does not change the outcome: the new follower's (its own IDM
+        // power) goes last, as the cheap gain test rejects most changes.
+        let new_following_pred_a = || self.acceleration(delta, new_following, this);
         let (old_preceding, old_following, old_gap) = self.neighbours(me, me.lane, None);
-        let self_pred_a = self.acceleration(delta, this, new_preceding);
+        let self_pred_a = self.interaction(free, me, new_preceding, None);
         let route_lane = me.route.first().and_then(|s| s.id);
         if let Some(route_id) = route_lane {
             let (Some(li), Some(ti)) = (self.net.index(lane), self.net.index(me.target_lane))
@@ -367,7 +419,7 @@ impl<'a, const L: usize> Scene<'a, L> {
                 return false;
             }
         } else {
-            let self_a = self.acceleration_with_gap(delta, this, old_preceding, old_gap);
+            let self_a = self.interaction(free, me, old_preceding, old_gap);
             let mut jerk = self_pred_a - self_a;
             // Accelerations are always finite, so with zero politeness (every
             // -v0 scenario) the followers' terms vanish exactly; skip them.
@@ -376,12 +428,15 @@ impl<'a, const L: usize> Scene<'a, L> {
                 let old_following_a = self.acceleration(delta, old_following, this);
                 let old_following_pred_a = self.acceleration(delta, old_following, old_preceding);
                 jerk += p.politeness
-                    * (new_following_pred_a - new_following_a + old_following_pred_a
+                    * (new_following_pred_a() - new_following_a + old_following_pred_a
                         - old_following_a);
             }
             if jerk < p.lane_change_min_acc_gain {
                 return false;
             }
+        }
+        if new_following_pred_a() < -p.lane_change_max_braking_imposed {
+            return false;
         }
         true
     }

@@ -2,9 +2,10 @@
 //! `vehicle/kinematics.py` `Vehicle`, `vehicle/objects.py` `RoadObject`,
 //! `Obstacle`).
 
+use super::aggression::CutIn;
 use super::road::{LaneId, RoadNetwork, Route};
 use super::{Point, SimError, Vec2};
-use crate::math::{atan, cos, sin, sqrt, tan};
+use crate::math::{atan, sqrt, tan};
 use serde::{Deserialize, Serialize};
 
 /// `Vehicle.LENGTH` (m).
@@ -52,10 +53,14 @@ pub struct IdmState {
     /// Yielding at a regulated intersection (`is_yielding`), with the
     /// regulation rounds spent so (`yield_timer`); `None` when not.
     pub yielding: Option<u16>,
+    /// Cutting in front of the ego ([`CutIn`]; not in highway-env, whose
+    /// drivers are all [`CutIn::Calm`]).
+    #[serde(default)]
+    pub cut_in: CutIn,
 }
 
 impl IdmState {
-    /// A driver with this timer and exponent, lane changes on, not yielding.
+    /// A calm driver with this timer and exponent, lane changes on, not yielding.
     #[must_use]
     pub const fn new(timer: f64, delta: f32) -> Self {
         Self {
@@ -63,6 +68,7 @@ impl IdmState {
             delta,
             enable_lane_change: true,
             yielding: None,
+            cut_in: CutIn::Calm,
         }
     }
 }
@@ -182,6 +188,7 @@ impl Vehicle {
     /// `Vehicle.clip_actions`: a crashed vehicle steers straight and
     /// brakes with `-speed`; the acceleration is limited so the speed
     /// returns within `[MIN_SPEED, MAX_SPEED]`.
+    #[inline]
     pub fn clip_actions(&mut self) {
         if self.crashed {
             self.action.steering = 0.0;
@@ -207,6 +214,7 @@ impl Vehicle {
 
     /// [`Vehicle::step`] without the lane re-assignment, which the world
     /// does for all vehicles at once ([`LaneOccupancy::update`](super::road::LaneOccupancy::update)).
+    #[inline]
     pub fn integrate(&mut self, dt: f32, dt64: f64) {
         if let Driver::Idm(s) = &mut self.driver {
             s.timer += dt64;
@@ -220,7 +228,7 @@ impl Vehicle {
         } else {
             let tan_beta = 0.5 * tan(steering);
             let h = self.heading + atan(tan_beta);
-            (Vec2::new(cos(h), sin(h)), tan_beta)
+            (Vec2::from_angle(h), tan_beta)
         };
         self.advance(Vec2::new(
             self.speed * motion.x * dt,

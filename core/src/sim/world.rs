@@ -9,6 +9,7 @@
 //! `(i, j > i)` and every vehicle–object pair is tested for collision
 //! (`Road.step`).
 
+use super::aggression::{CutIn, CutInParams};
 use super::behavior::{IdmParams, Scene};
 use super::collision::{Body, diagonal, is_colliding, is_colliding_from};
 use super::controller::{TargetSpeeds, apply_meta_action, controlled_act};
@@ -39,6 +40,10 @@ pub struct SimConfig {
     pub idm: IdmParams,
     /// `neighbour_vehicles_connected_lanes` (false on highway-v0).
     pub neighbour_vehicles_connected_lanes: bool,
+    /// How aggressive vehicles cut in ([`aggression`](super::aggression));
+    /// `None`, highway-env's traffic, leaves every vehicle calm.
+    #[serde(default)]
+    pub cut_in: Option<CutInParams>,
 }
 
 impl Default for SimConfig {
@@ -49,6 +54,7 @@ impl Default for SimConfig {
             target_speeds: TargetSpeeds::HIGHWAY,
             idm: IdmParams::HIGHWAY,
             neighbour_vehicles_connected_lanes: false,
+            cut_in: None,
         }
     }
 }
@@ -172,6 +178,9 @@ impl<const N: usize, const L: usize> World<N, L> {
         }
         if !config.idm.acc_max.is_finite() || !config.idm.lane_change_delay.is_finite() {
             return Err(SimError::NonFinite);
+        }
+        if config.cut_in.is_some_and(|c| !c.is_valid()) {
+            return Err(SimError::InvalidParameter);
         }
         Ok(Self {
             config,
@@ -309,6 +318,27 @@ impl<const N: usize, const L: usize> World<N, L> {
         self.regulation = regulation;
     }
 
+    /// Sets how aggressive vehicles cut in (`None`: none does).
+    pub fn set_cut_in(&mut self, cut_in: Option<CutInParams>) -> Result<(), SimError> {
+        if cut_in.is_some_and(|c| !c.is_valid()) {
+            return Err(SimError::InvalidParameter);
+        }
+        self.config.cut_in = cut_in;
+        Ok(())
+    }
+
+    /// Makes IDM vehicle `k` aggressive ([`CutIn::Armed`]). Fails for the
+    /// ego or a rank out of range.
+    pub fn arm_cut_in(&mut self, k: usize) -> Result<(), SimError> {
+        match self.vehicles.get_mut(k).map(|v| &mut v.driver) {
+            Some(Driver::Idm(s)) => {
+                s.cut_in = CutIn::Armed;
+                Ok(())
+            }
+            _ => Err(SimError::InvalidParameter),
+        }
+    }
+
     /// Removes vehicle `k`, keeping the others' order (`road.vehicles.remove`).
     /// The ego cannot be removed.
     pub fn remove_vehicle(&mut self, k: usize) -> Result<Vehicle, SimError> {
@@ -345,14 +375,16 @@ impl<const N: usize, const L: usize> World<N, L> {
         let ego = self.ego_index().ok_or(SimError::NoEgo)?;
         self.time += 1.0 / f32::from(self.config.policy_frequency);
         let frames = self.config.frames_per_step();
-        let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
+        let mut occupancy = LaneOccupancy::default();
+        occupancy.rebuild(&self.road, &self.vehicles, &self.objects);
         let mut action = Action::Idle;
         for frame in 0..frames {
             let meta = command(frame);
             if let Some(a) = meta {
                 action = a;
             }
-            self.frame_with(Some(ego), meta, &mut occupancy);
+            let more = frame + 1 < frames;
+            self.frame_with(Some(ego), meta, &mut occupancy, more);
         }
         let outcome = reward::evaluate(self, action);
         if let Rules::Intersection(r) = self.rules {
@@ -384,7 +416,7 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// pre-simulation of intersection-v0's reset).
     pub fn idle_frame(&mut self) {
         let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
-        self.frame_with(None, None, &mut occupancy);
+        self.frame_with(None, None, &mut occupancy, false);
     }
 
     /// One frame: the meta-action (first frame only, `DiscreteMetaAction.act`),
@@ -392,17 +424,19 @@ impl<const N: usize, const L: usize> World<N, L> {
     pub fn frame(&mut self, meta: Option<Action>) -> Result<(), SimError> {
         let ego = self.ego_index().ok_or(SimError::NoEgo)?;
         let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
-        self.frame_with(Some(ego), meta, &mut occupancy);
+        self.frame_with(Some(ego), meta, &mut occupancy, false);
         Ok(())
     }
 
     /// [`World::frame`] with the lane index of the current positions,
-    /// which it leaves indexing the new ones.
+    /// which it leaves indexing the new ones when another frame follows
+    /// (`more`), and stale otherwise.
     fn frame_with(
         &mut self,
         ego: Option<usize>,
         meta: Option<Action>,
         occupancy: &mut LaneOccupancy<L>,
+        more: bool,
     ) {
         let dt64 = 1.0 / f64::from(self.config.simulation_frequency);
         let dt = 1.0 / f32::from(self.config.simulation_frequency);
@@ -416,7 +450,11 @@ impl<const N: usize, const L: usize> World<N, L> {
         for v in &mut self.vehicles {
             v.integrate(dt, dt64);
         }
-        occupancy.update(&self.road, &mut self.vehicles, &self.objects);
+        if more {
+            occupancy.update(&self.road, &mut self.vehicles, &self.objects);
+        } else {
+            occupancy.assign_lanes(&self.road, &mut self.vehicles, &self.objects);
+        }
         self.collide(dt);
         self.frames = self.frames.wrapping_add(1);
     }
@@ -424,23 +462,36 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// `Road.act()`: each vehicle decides in list order, seeing the others
     /// as they are, decisions of this frame included.
     fn act(&mut self, occupancy: &LaneOccupancy<L>) {
-        for k in 0..self.vehicles.len() {
-            let Some((before, rest)) = self.vehicles.split_at_mut_checked(k) else {
+        let Self {
+            vehicles,
+            road,
+            objects,
+            config,
+            ..
+        } = self;
+        // What every IDM decision of the frame shares; each gets its others.
+        let shared = Scene {
+            net: road,
+            others: Others::around(&[], &[]),
+            objects,
+            params: &config.idm,
+            connected: config.neighbour_vehicles_connected_lanes,
+            occupancy,
+            cut_in: config.cut_in.as_ref(),
+        };
+        for k in 0..vehicles.len() {
+            let Some((before, rest)) = vehicles.split_at_mut_checked(k) else {
                 continue;
             };
             let Some((me, after)) = rest.split_first_mut() else {
                 continue;
             };
             match me.driver {
-                Driver::Mdp(_) => controlled_act(me, &self.road),
+                Driver::Mdp(_) => controlled_act(me, road),
                 Driver::Idm(_) => {
                     let scene = Scene {
-                        net: &self.road,
                         others: Others::around(before, after),
-                        objects: &self.objects,
-                        params: &self.config.idm,
-                        connected: self.config.neighbour_vehicles_connected_lanes,
-                        occupancy,
+                        ..shared
                     };
                     scene.idm_act(me);
                 }
@@ -612,8 +663,8 @@ mod tests {
     fn memory_cost() {
         // The documented figures: update the docs when these change.
         assert_eq!(core::mem::size_of::<Vehicle>(), 136);
-        assert_eq!(core::mem::size_of::<World>(), 6928);
-        assert_eq!(core::mem::size_of::<World<16, 8>>(), 3024);
+        assert_eq!(core::mem::size_of::<World>(), 6944);
+        assert_eq!(core::mem::size_of::<World<16, 8>>(), 3040);
         // The lane index `World::step` keeps on its stack for one step.
         assert_eq!(core::mem::size_of::<LaneOccupancy<32>>(), 6544);
     }
