@@ -132,18 +132,11 @@ pub struct StepRecord {
     pub step: u32,
     /// What the planner observed.
     pub observation: Observation,
-    /// The prompt sent.
-    pub prompt: String,
-    /// Every reply.
-    pub replies: Vec<ReplyRecord>,
-    /// Every LLM fault of the cycle (retried ones included).
-    pub faults: Vec<LlmFault>,
-    /// Whether the LLM missed its deadline.
-    pub deadline_missed: bool,
-    /// Trust.
-    pub trust: TrustReport,
-    /// The plan.
-    pub plan: Plan,
+    /// The cycle's recall and plan: prompt, replies, faults, trust, plan
+    /// and stage latencies (`update_ms` included). Its fields stand in the
+    /// step's own JSON object, not under a key of their own.
+    #[serde(flatten)]
+    pub cycle: CycleRecord,
     /// The executed step's reward in `[0, 1]`.
     pub reward: f32,
     /// What `update` found.
@@ -156,8 +149,6 @@ pub struct StepRecord {
     pub ego: [f32; 2],
     /// The reference driver's ego position after the same step.
     pub reference: [f32; 2],
-    /// Stage latencies.
-    pub latency: Latency,
 }
 
 /// A whole episode.
@@ -189,13 +180,13 @@ impl EpisodeLog {
     pub fn degraded_steps(&self) -> usize {
         self.steps
             .iter()
-            .filter(|s| s.plan.degraded.is_some())
+            .filter(|s| s.cycle.plan.degraded.is_some())
             .count()
     }
 }
 
 /// What one cycle's recall and plan produced, before the plan is executed.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize)]
 pub struct CycleRecord {
     /// The prompt sent.
     pub prompt: String,
@@ -209,7 +200,8 @@ pub struct CycleRecord {
     pub trust: TrustReport,
     /// The plan.
     pub plan: Plan,
-    /// Stage latencies (`update_ms` is 0: the update comes later).
+    /// Stage latencies (`update_ms` is 0 until the update, which comes
+    /// later: a [`StepRecord`]'s holds it).
     pub latency: Latency,
 }
 
@@ -326,7 +318,7 @@ pub fn run_episode(
             WorldModelSource::Simulator => Some(world.clone()),
             WorldModelSource::Observation => None,
         };
-        let cycle = plan_cycle(
+        let mut cycle = plan_cycle(
             config,
             &mut planner,
             backend,
@@ -343,7 +335,7 @@ pub fn run_episode(
         let update = planner
             .update(&next, outcome.reward)
             .map_err(|e| EpisodeError::Planner(e.to_string()))?;
-        let update_time = start.elapsed();
+        cycle.latency.update_ms = ms(start.elapsed());
 
         let ego = [next.ego.x, next.ego.y];
         let reference_ego = reference
@@ -359,22 +351,13 @@ pub fn run_episode(
         let record = StepRecord {
             step,
             observation: observation.clone(),
-            prompt: cycle.prompt,
-            replies: cycle.replies,
-            faults: cycle.faults,
-            deadline_missed: cycle.deadline_missed,
-            trust: cycle.trust,
-            plan: cycle.plan,
+            cycle,
             reward: outcome.reward,
             update,
             crashed: outcome.crashed,
             on_road: outcome.on_road,
             ego,
             reference: reference_ego,
-            latency: Latency {
-                update_ms: ms(update_time),
-                ..cycle.latency
-            },
         };
         on_step(&record);
         steps.push(record);

@@ -687,17 +687,17 @@ fn the_closed_loop_degrades_on_every_fault_and_logs_it() {
         assert!(!log.steps.is_empty(), "{name}");
         for step in &log.steps {
             assert!(
-                step.plan.degraded.is_some(),
+                step.cycle.plan.degraded.is_some(),
                 "{name}: step {} not degraded",
                 step.step
             );
             assert!(
-                !step.faults.is_empty(),
+                !step.cycle.faults.is_empty(),
                 "{name}: step {} logged no fault",
                 step.step
             );
             assert_eq!(
-                step.plan.root.iter().map(|r| r.visits).sum::<u32>(),
+                step.cycle.plan.root.iter().map(|r| r.visits).sum::<u32>(),
                 50,
                 "{name}"
             );

@@ -46,7 +46,7 @@ fn mean_trust_by_step(logs: &[EpisodeLog]) -> Vec<f32> {
             let values: Vec<f32> = logs
                 .iter()
                 .filter_map(|l| l.steps.get(k))
-                .map(|s| s.trust.c_t)
+                .map(|s| s.cycle.trust.c_t)
                 .collect();
             values.iter().sum::<f32>() / values.len().max(1) as f32
         })
@@ -58,8 +58,9 @@ fn visit_spread(logs: &[EpisodeLog], from: usize) -> f32 {
     let mut sum = 0.0;
     let mut n = 0;
     for step in logs.iter().flat_map(|l| l.steps.iter().skip(from)) {
-        let total: u32 = step.plan.root.iter().map(|r| r.visits).sum();
+        let total: u32 = step.cycle.plan.root.iter().map(|r| r.visits).sum();
         let h: f32 = step
+            .cycle
             .plan
             .root
             .iter()
@@ -183,14 +184,17 @@ fn garbage_degrades_and_still_plans_every_cycle() {
     assert!(!log.steps.is_empty());
     for step in &log.steps {
         assert_eq!(
-            step.plan.degraded,
+            step.cycle.plan.degraded,
             Some(Degradation::NoValidAnswer),
             "step {}",
             step.step
         );
-        assert_eq!(step.trust.c_t, 0.0);
-        assert!(Action::ALL.contains(&step.plan.action));
-        assert_eq!(step.plan.root.iter().map(|r| r.visits).sum::<u32>(), 50);
+        assert_eq!(step.cycle.trust.c_t, 0.0);
+        assert!(Action::ALL.contains(&step.cycle.plan.action));
+        assert_eq!(
+            step.cycle.plan.root.iter().map(|r| r.visits).sum::<u32>(),
+            50
+        );
     }
     assert!(log.crashed || log.steps.len() == STEPS as usize);
 }

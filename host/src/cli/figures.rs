@@ -689,7 +689,7 @@ pub fn trust(log: &EpisodeLog) -> String {
     );
     frame.grid(&mut svg);
     for s in &log.steps {
-        if let Some(d) = s.plan.degraded {
+        if let Some(d) = s.cycle.plan.degraded {
             let k = f64::from(s.step);
             let (u0, _) = frame.px(k - 0.5, 0.0);
             let (u1, _) = frame.px(k + 0.5, 0.0);
@@ -726,7 +726,7 @@ pub fn trust(log: &EpisodeLog) -> String {
         let points: Vec<(f64, f64)> = log
             .steps
             .iter()
-            .map(|s| frame.px(f64::from(s.step), f64::from(get(&s.trust))))
+            .map(|s| frame.px(f64::from(s.step), f64::from(get(&s.cycle.trust))))
             .collect();
         svg.polyline(
             &points,
@@ -737,7 +737,7 @@ pub fn trust(log: &EpisodeLog) -> String {
         }
     }
     for s in &log.steps {
-        let (correct, total) = s.trust.rpa;
+        let (correct, total) = s.cycle.trust.rpa;
         if total > 0 {
             let rpa = f64::from(correct) / f64::from(total);
             let (u, v) = frame.px(f64::from(s.step), rpa);

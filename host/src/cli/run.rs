@@ -251,25 +251,25 @@ pub const HEADER: &str =
 /// One row of the table.
 #[must_use]
 pub fn row(s: &StepRecord) -> String {
-    let t = &s.trust;
+    let t = &s.cycle.trust;
     let rpa = format!("{}/{}", t.rpa.0, t.rpa.1);
-    let degraded = s.plan.degraded.map_or("-", |d| d.name());
+    let degraded = s.cycle.plan.degraded.map_or("-", |d| d.name());
     let mut faults: BTreeMap<&str, usize> = BTreeMap::new();
-    for f in &s.faults {
+    for f in &s.cycle.faults {
         *faults.entry(f.name()).or_default() += 1;
     }
     let faults: Vec<String> = faults.iter().map(|(k, n)| format!("{n} {k}")).collect();
     let mut line = format!(
         "{:>4}  {:<11} {:>5.3}  {:>5.3}  {:>5.3}  {:>5}  {:>6.3}  {:<16} {:>7.1}  {}",
         s.step,
-        s.plan.action.name(),
+        s.cycle.plan.action.name(),
         t.c_t,
         t.c_llm,
         t.c_kin,
         rpa,
         s.reward,
         degraded,
-        s.latency.llm_ms,
+        s.cycle.latency.llm_ms,
         if faults.is_empty() {
             "-".to_owned()
         } else {
@@ -318,7 +318,7 @@ pub fn summary(log: &EpisodeLog) -> Vec<String> {
         log.config.steps
     ));
     let mut reasons: BTreeMap<&str, usize> = BTreeMap::new();
-    for d in log.steps.iter().filter_map(|s| s.plan.degraded) {
+    for d in log.steps.iter().filter_map(|s| s.cycle.plan.degraded) {
         *reasons.entry(d.name()).or_default() += 1;
     }
     let reasons: Vec<String> = reasons.iter().map(|(k, n)| format!("{n} {k}")).collect();
@@ -335,10 +335,10 @@ pub fn summary(log: &EpisodeLog) -> Vec<String> {
     let m = |f: fn(&StepRecord) -> f64| median(log.steps.iter().map(f));
     lines.push(format!(
         "latency  medians per step: LLM {:.1} ms, recall {:.2} ms, plan {:.1} ms, update {:.2} ms",
-        m(|s| s.latency.llm_ms),
-        m(|s| s.latency.recall_ms),
-        m(|s| s.latency.plan_ms),
-        m(|s| s.latency.update_ms),
+        m(|s| s.cycle.latency.llm_ms),
+        m(|s| s.cycle.latency.recall_ms),
+        m(|s| s.cycle.latency.plan_ms),
+        m(|s| s.cycle.latency.update_ms),
     ));
     lines
 }
@@ -355,7 +355,7 @@ pub fn replay(log: &EpisodeLog) -> Result<(RoadNetwork, Vec<Snapshot>), CliError
     let ego = log.initial.ego.id;
     let mut snapshots = vec![Snapshot::of(&world, ego, 0)];
     for s in &log.steps {
-        world.step(s.plan.action)?;
+        world.step(s.cycle.plan.action)?;
         snapshots.push(Snapshot::of(&world, ego, s.step + 1));
     }
     Ok((road, snapshots))
