@@ -1,8 +1,9 @@
 //! The built-in offline LLM: a seeded simulation of an LLM that reads the
-//! ground-truth relations (SPEC §2 oracle) and a rule-based sensible action
-//! from the observation, then corrupts them at configured rates, and writes
-//! a text reply — so the parser and trust are exercised exactly as with a
-//! real model.
+//! ground-truth relations (SPEC §2 oracle) and its [`Advisor`]'s action
+//! from the observation (by default highway-env's human-like driver's; or
+//! an expert's, a search over the observed scene), then corrupts them at
+//! configured rates, and writes a text reply — so the parser and trust are
+//! exercised exactly as with a real model.
 //!
 //! Corruptions, each drawn independently per reply:
 //! - relation errors: each relation is replaced by a random other one with
@@ -20,6 +21,8 @@
 //! is reproducible sample by sample.
 
 use crate::llm::{LlmAnswer, LlmBackend, LlmCycle, LlmRequest};
+use ctrail_core::mcts::select::{SearchConfig, SelectionRule};
+use ctrail_core::mcts::tree::{Guidance, Tree};
 use ctrail_core::observation::Observation;
 use ctrail_core::relation::{self, RelationConfig};
 use ctrail_core::rng::{Pcg32, uniform01};
@@ -52,7 +55,34 @@ pub struct SyntheticConfig {
     pub inject_share: f32,
     /// Simulated latency of one reply.
     pub latency_ms: u64,
+    /// Who picks the recommended action.
+    pub advisor: Advisor,
 }
+
+/// Who picks the synthetic LLM's recommended action, before corruption.
+///
+/// The default is the human-like driver: cheap enough for debug builds and
+/// CI. The expert costs a search per cycle (about 40 ms in release, ten
+/// times that in a debug build).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Advisor {
+    /// highway-env's human-like driver (IDM with MOBIL) with a collision
+    /// lookahead: [`sensible_action`]. Cheap, but short-sighted: its lane
+    /// changes and brakings can lead, a few steps on, into traffic it cannot
+    /// leave (measured in README, "The planner's behaviour").
+    #[default]
+    Human,
+    /// A driver who thinks ahead: [`expert_action`], a UCB1 search of
+    /// `simulations` simulations over the scene as observed.
+    Expert {
+        /// Simulations of the expert's search (default 200).
+        simulations: u32,
+    },
+}
+
+/// A budget for the expert advisor: four times the planner's `K`.
+pub const EXPERT_SIMULATIONS: u32 = 200;
 
 impl Default for SyntheticConfig {
     fn default() -> Self {
@@ -65,6 +95,7 @@ impl Default for SyntheticConfig {
             inject_from: None,
             inject_share: 0.4,
             latency_ms: 0,
+            advisor: Advisor::default(),
         }
     }
 }
@@ -94,6 +125,31 @@ impl SyntheticLlm {
         cycle: u64,
         sample: u64,
     ) -> String {
+        let advised = self.advice(observation);
+        self.reply_advised(observation, cycle, sample, advised)
+    }
+
+    /// The action this LLM recommends before any corruption: its
+    /// [`Advisor`]'s choice for the observed scene.
+    #[must_use]
+    pub fn advice<const N: usize>(&self, observation: &Observation<N>) -> Action {
+        match self.config.advisor {
+            Advisor::Human => sensible_action(observation),
+            Advisor::Expert { simulations } => {
+                expert_action(observation, simulations, self.config.seed)
+            }
+        }
+    }
+
+    /// [`SyntheticLlm::reply`] with the advice already computed (it is the
+    /// same for every sample of a cycle).
+    fn reply_advised<const N: usize>(
+        &self,
+        observation: &Observation<N>,
+        cycle: u64,
+        sample: u64,
+        advised: Action,
+    ) -> String {
         let c = &self.config;
         let stream = cycle.wrapping_mul(1_000_003).wrapping_add(sample);
         let mut rng = Pcg32::new(c.seed, stream);
@@ -111,7 +167,7 @@ impl SyntheticLlm {
             }
             relations.push((other.id, given));
         }
-        let mut action = sensible_action(observation);
+        let mut action = advised;
         if chance(&mut rng, c.action_error_rate) {
             action = other_action(&mut rng, action);
         }
@@ -136,9 +192,10 @@ impl LlmBackend for SyntheticLlm {
     fn query(&mut self, request: &LlmRequest<'_>) -> LlmCycle {
         let start = Instant::now();
         let latency = Duration::from_millis(self.config.latency_ms);
+        let advised = self.advice(request.observation);
         let answers = (0..request.samples as u64)
             .map(|m| LlmAnswer {
-                text: Ok(self.reply(request.observation, request.cycle, m)),
+                text: Ok(self.reply_advised(request.observation, request.cycle, m, advised)),
                 latency,
                 attempts: 1,
                 cached: false,
@@ -200,6 +257,43 @@ pub fn sensible_action<const N: usize>(observation: &Observation<N>) -> Action {
     }
     best.map_or(human, |(a, _)| a)
 }
+
+/// The expert's action: UCB1 (SPEC §8, depth 10, `gamma` 0.99) with
+/// `simulations` simulations over the world built from the observation
+/// alone — what the LLM sees, with highway-env's default IDM parameters for
+/// the others, not the simulator's true ones. Its rollouts draw from PCG32
+/// seeded by `(seed, observation.sequence)`, so the advice is reproducible.
+/// Falls back to `IDLE` when the scene cannot be simulated.
+#[must_use]
+pub fn expert_action<const N: usize>(
+    observation: &Observation<N>,
+    simulations: u32,
+    seed: u64,
+) -> Action {
+    let Ok(world) = world_from_observation::<32, 32, N>(observation) else {
+        return Action::Idle;
+    };
+    let config = SearchConfig {
+        simulations: simulations.max(1),
+        ..SearchConfig::default()
+    };
+    let guidance = Guidance {
+        rule: SelectionRule::Ucb1,
+        prior: [1.0 / Action::COUNT as f32; Action::COUNT],
+        trust: 0.0,
+    };
+    let mut tree: Box<Tree<EXPERT_NODES>> = Box::default();
+    let mut rng = Pcg32::new(seed ^ EXPERT_STREAM, observation.sequence);
+    tree.search(&world, &guidance, &config, &mut rng)
+        .map_or(Action::Idle, |report| report.choice)
+}
+
+/// The expert's arena: one node per simulation is enough up to this budget;
+/// beyond it the search goes on without expanding.
+const EXPERT_NODES: usize = 1024;
+
+/// Keeps the expert's draws apart from the replies' corruption draws.
+const EXPERT_STREAM: u64 = 0x6578_7065_7274;
 
 /// Policy steps the sensible action looks ahead for collisions.
 pub const LOOKAHEAD_STEPS: u32 = 3;
@@ -375,7 +469,7 @@ mod tests {
         assert!(reply.is_clean());
         assert_eq!(reply.relation_of(992), Some(Relation::RightAhead));
         assert_eq!(reply.relation_of(712), Some(Relation::Ahead));
-        assert_eq!(reply.action, Ok(sensible_action(&scene())));
+        assert_eq!(reply.action, Ok(llm.advice(&scene())));
     }
 
     #[test]
@@ -421,6 +515,43 @@ mod tests {
             }
         }
         assert_eq!(clean, 0, "every E1-E5 reply is flagged");
+    }
+
+    #[test]
+    fn the_expert_is_reproducible_avoids_a_slow_leader_and_uses_a_free_road() {
+        let mut obs = scene();
+        obs.neighbours[1].x = obs.ego.x + 30.0;
+        obs.neighbours[1].speed = 15.0;
+        obs.neighbours[0].x = obs.ego.x + 2.0;
+        let action = expert_action(&obs, 200, 3);
+        assert_eq!(action, expert_action(&obs, 200, 3));
+        assert_ne!(action, Action::Faster, "it would close on the slow leader");
+        // Keeping lane and speed after its choice stays clear for 3 steps.
+        let world: World = world_from_observation(&obs).unwrap();
+        let mut trial = world.clone();
+        for step in 0..3 {
+            let out = trial
+                .step(if step == 0 { action } else { Action::Idle })
+                .unwrap();
+            assert!(!out.crashed, "{action:?} crashes at step {step}");
+        }
+        let mut empty = scene();
+        empty.neighbours.clear();
+        empty.ego.speed = 20.0;
+        empty.ego.target_speed = 20.0;
+        assert_eq!(expert_action(&empty, 200, 3), Action::Faster);
+        // The configured advisor is the one asked.
+        let human = SyntheticLlm::new(SyntheticConfig {
+            advisor: Advisor::Human,
+            ..SyntheticConfig::default()
+        });
+        assert_eq!(human.advice(&obs), sensible_action(&obs));
+        let expert = SyntheticLlm::new(SyntheticConfig {
+            seed: 3,
+            advisor: Advisor::Expert { simulations: 200 },
+            ..SyntheticConfig::default()
+        });
+        assert_eq!(expert.advice(&obs), action);
     }
 
     #[test]
