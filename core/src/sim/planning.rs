@@ -342,6 +342,12 @@ mod tests {
     }
 
     #[test]
+    fn the_planner_over_the_default_world_has_the_documented_size() {
+        // README, "The core in numbers": update it when this changes.
+        let size = core::mem::size_of::<crate::planner::Planner<World>>();
+        assert_eq!(size, 23_696, "Planner<World> is {size} bytes");
+    }
+    #[test]
     fn a_world_survives_the_round_trip_through_an_observation() {
         let config = HighwayConfig {
             vehicles_count: 12,
