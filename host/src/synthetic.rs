@@ -517,6 +517,18 @@ mod tests {
         assert_eq!(clean, 0, "every E1-E5 reply is flagged");
     }
 
+    /// `action`, then keeping lane and speed, stays clear of collisions
+    /// for `steps` steps.
+    fn assert_stays_clear(obs: &Observation, action: Action, steps: u32) {
+        let mut trial: World = world_from_observation(obs).unwrap();
+        for step in 0..steps {
+            let out = trial
+                .step(if step == 0 { action } else { Action::Idle })
+                .unwrap();
+            assert!(!out.crashed, "{action:?} crashes at step {step}");
+        }
+    }
+
     #[test]
     fn the_expert_is_reproducible_avoids_a_slow_leader_and_uses_a_free_road() {
         let mut obs = scene();
@@ -526,15 +538,7 @@ mod tests {
         let action = expert_action(&obs, 200, 3);
         assert_eq!(action, expert_action(&obs, 200, 3));
         assert_ne!(action, Action::Faster, "it would close on the slow leader");
-        // Keeping lane and speed after its choice stays clear for 3 steps.
-        let world: World = world_from_observation(&obs).unwrap();
-        let mut trial = world.clone();
-        for step in 0..3 {
-            let out = trial
-                .step(if step == 0 { action } else { Action::Idle })
-                .unwrap();
-            assert!(!out.crashed, "{action:?} crashes at step {step}");
-        }
+        assert_stays_clear(&obs, action, 3);
         let mut empty = scene();
         empty.neighbours.clear();
         empty.ego.speed = 20.0;
@@ -567,14 +571,7 @@ mod tests {
             "{action:?}"
         );
         // The action it gives stays clear of collisions for the look-ahead.
-        let world: World = world_from_observation(&obs).unwrap();
-        let mut trial = world.clone();
-        for step in 0..LOOKAHEAD_STEPS {
-            let out = trial
-                .step(if step == 0 { action } else { Action::Idle })
-                .unwrap();
-            assert!(!out.crashed, "{action:?} crashes at look-ahead step {step}");
-        }
+        assert_stays_clear(&obs, action, LOOKAHEAD_STEPS);
         // Alone on the road, slower than it wants to go: speed up, as IDM does.
         let mut empty = scene();
         empty.neighbours.clear();
