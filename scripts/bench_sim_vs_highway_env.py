@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import statistics
@@ -51,43 +50,18 @@ from highway_env.vehicle.behavior import IDMVehicle  # noqa: E402
 warnings.filterwarnings("ignore")
 
 ROOT = Path(__file__).resolve().parent.parent
-ACTIONS = ["LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER"]
-IDM_CONSTANTS = [
-    "ACC_MAX", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN", "DISTANCE_WANTED",
-    "TIME_WANTED", "DELTA", "POLITENESS", "LANE_CHANGE_MIN_ACC_GAIN",
-    "LANE_CHANGE_MAX_BRAKING_IMPOSED", "LANE_CHANGE_DELAY",
-]
-
-
-def f32(x) -> float:
-    return float(np.float32(x))
-
-
-def robust_timer(t: float, delay: float) -> float:
-    """An f32 MOBIL timer whose first crossing of `delay` (in frames of 1/15 s)
-    is not within 1e-6 of it, so that f32 and f64 agree on the frame (as
-    fixtures/record_sim_trace.py does)."""
-    t = f32(t)
-    for _ in range(100):
-        k = math.floor((delay - t) * 15)
-        near = [abs(t + j / 15 - delay) for j in range(max(k - 1, 0), k + 3)]
-        if t > delay + 1e-6 or min(near) >= 1e-6:
-            return t
-        t = f32(t + 4e-6)
-    raise RuntimeError("no robust timer")
+# The recorder's f32 rounding, robust timers and IDM constant list, so the
+# states this bench exports are made exactly as the sim_trace fixtures are.
+sys.path.insert(0, str(ROOT / "fixtures"))
+from record_sim_trace import ACTIONS_ALL, IDM_CONSTANTS, quantize_vehicle  # noqa: E402
+ACTIONS = ACTIONS_ALL
 
 
 def quantize(road) -> None:
-    """Round every vehicle's continuous state to f32, in place."""
+    """Round every vehicle's continuous state to f32, in place, as the trace
+    recorder does."""
     for v in road.vehicles:
-        v.position = np.array([f32(v.position[0]), f32(v.position[1])], dtype=np.float64)
-        v.heading = f32(v.heading)
-        v.speed = f32(v.speed)
-        if isinstance(v, IDMVehicle):
-            v.target_speed = f32(v.target_speed)
-            v.timer = robust_timer(v.timer, v.LANE_CHANGE_DELAY)
-            if "DELTA" in v.__dict__:
-                v.DELTA = f32(v.DELTA)
+        quantize_vehicle(v)
 
 
 def export(env) -> dict:
