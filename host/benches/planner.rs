@@ -40,7 +40,8 @@ use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::{Duration, Instant, SystemTime};
 
-use criterion::{BatchSize, BenchmarkId, Criterion, SamplingMode, Throughput};
+use criterion::measurement::WallTime;
+use criterion::{BatchSize, BenchmarkGroup, BenchmarkId, Criterion, SamplingMode, Throughput};
 use ctrail_core::mcts::{Transition, WorldModel};
 use ctrail_core::observation::{Observation, Scenario};
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
@@ -245,12 +246,23 @@ fn bench_plan(c: &mut Criterion, pools: &[(u16, Vec<Scene>)]) {
     group.finish();
 }
 
-fn bench_recall_update(c: &mut Criterion, pool: &[Scene]) {
-    let mut group = c.benchmark_group("recall+update");
+/// A group for the recall benchmarks: one element per iteration, 60
+/// samples after a second's warm-up, `seconds` of measurement.
+fn recall_group<'a>(
+    c: &'a mut Criterion,
+    name: &str,
+    seconds: u64,
+) -> BenchmarkGroup<'a, WallTime> {
+    let mut group = c.benchmark_group(name);
     group.throughput(Throughput::Elements(1));
     group.sample_size(60);
     group.warm_up_time(Duration::from_secs(1));
-    group.measurement_time(Duration::from_secs(4));
+    group.measurement_time(Duration::from_secs(seconds));
+    group
+}
+
+fn bench_recall_update(c: &mut Criterion, pool: &[Scene]) {
+    let mut group = recall_group(c, "recall+update", 4);
     // Everything in an iteration is timed: an untimed `plan()` between
     // recall and update would be 100x the timed part and make criterion
     // misjudge its iteration counts. Without a plan, `update` skips its
@@ -273,11 +285,7 @@ fn bench_recall_update(c: &mut Criterion, pool: &[Scene]) {
     group.finish();
 
     // The parts, to show where the time goes.
-    let mut group = c.benchmark_group("recall");
-    group.throughput(Throughput::Elements(1));
-    group.sample_size(60);
-    group.warm_up_time(Duration::from_secs(1));
-    group.measurement_time(Duration::from_secs(3));
+    let mut group = recall_group(c, "recall", 3);
     group.bench_with_input(
         BenchmarkId::new("vehicles", RECALL_VEHICLES),
         pool,
@@ -294,11 +302,7 @@ fn bench_recall_update(c: &mut Criterion, pool: &[Scene]) {
     group.finish();
     // recall's one simulated step: `c_kin` of the majority action (the ego
     // alone and among the traffic, one policy step each, SPEC §6.5).
-    let mut group = c.benchmark_group("action_feasibility");
-    group.throughput(Throughput::Elements(1));
-    group.sample_size(60);
-    group.warm_up_time(Duration::from_secs(1));
-    group.measurement_time(Duration::from_secs(3));
+    let mut group = recall_group(c, "action_feasibility", 3);
     let trust = Config::default().trust;
     group.bench_with_input(
         BenchmarkId::new("vehicles", RECALL_VEHICLES),
@@ -317,11 +321,7 @@ fn bench_recall_update(c: &mut Criterion, pool: &[Scene]) {
         },
     );
     group.finish();
-    let mut group = c.benchmark_group("recall_with_model");
-    group.throughput(Throughput::Elements(1));
-    group.sample_size(60);
-    group.warm_up_time(Duration::from_secs(1));
-    group.measurement_time(Duration::from_secs(3));
+    let mut group = recall_group(c, "recall_with_model", 3);
     group.bench_with_input(
         BenchmarkId::new("vehicles", RECALL_VEHICLES),
         pool,

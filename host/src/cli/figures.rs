@@ -457,6 +457,23 @@ fn title(svg: &mut Svg, at: (f64, f64), main: &str, sub: &str) {
     }
 }
 
+/// Closes a figure of `width` whose plot is `frame` with the legend below it.
+fn finish_with_legend(
+    mut svg: Svg,
+    frame: &Frame,
+    width: f64,
+    entries: &[(Swatch, String)],
+) -> String {
+    legend(
+        &mut svg,
+        70.0,
+        frame.top + frame.height + 62.0,
+        width - 100.0,
+        entries,
+    );
+    svg.finish()
+}
+
 fn stretch_note(frame: &Frame) -> String {
     let k = stretch(frame);
     if k > 1.05 {
@@ -635,14 +652,7 @@ pub fn trajectory(log: &EpisodeLog, road: &RoadNetwork, snapshots: &[Snapshot]) 
             "crashed".to_owned(),
         ));
     }
-    legend(
-        &mut svg,
-        70.0,
-        frame.top + frame.height + 62.0,
-        width - 100.0,
-        &entries,
-    );
-    svg.finish()
+    finish_with_legend(svg, &frame, width, &entries)
 }
 
 /// A line of `trust.svg`: label, colour, stroke width, and what it reads.
@@ -768,14 +778,7 @@ pub fn trust(log: &EpisodeLog) -> String {
         Swatch::Box(r##"fill="#f4a6a6""##.to_owned()),
         "degraded: N no valid answer, L low trust, D deadline missed".to_owned(),
     ));
-    legend(
-        &mut svg,
-        70.0,
-        frame.top + frame.height + 62.0,
-        width - 100.0,
-        &entries,
-    );
-    svg.finish()
+    finish_with_legend(svg, &frame, width, &entries)
 }
 
 /// `scene.svg` of `ctrail sim`: the last snapshot large, with the last
