@@ -8,6 +8,7 @@
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod behaviour;
 pub mod conform;
 pub mod episode;
 pub mod llm;

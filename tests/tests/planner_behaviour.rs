@@ -6,95 +6,31 @@
 #![allow(clippy::unwrap_used, clippy::indexing_slicing)]
 
 use ctrail_core::Action;
-use ctrail_core::observation::Scenario;
 use ctrail_core::planner::{Ablation, Degradation};
-use ctrail_core::sim::setup::SceneConfig;
+use ctrail_host::behaviour::{
+    SPREAD_FROM, STEPS, crash_count, highway_episode, injected, mean_root_visit_spread,
+    mean_trust_by_step, run_synthetic, truthful,
+};
 use ctrail_host::episode::{EpisodeConfig, EpisodeLog, run_episode};
 use ctrail_host::llm::{LlmAnswer, LlmBackend, LlmCycle, LlmRequest};
-use ctrail_host::synthetic::{SyntheticConfig, SyntheticLlm};
+use ctrail_host::synthetic::{Advisor, SyntheticConfig};
 use std::time::Duration;
 
 const EPISODES: u64 = 20;
-const STEPS: u32 = 10;
 
-fn truthful() -> SyntheticConfig {
-    SyntheticConfig {
-        relation_error_rate: 0.0,
-        action_error_rate: 0.0,
-        format_error_rate: 0.0,
-        ..SyntheticConfig::default()
-    }
-}
-
-fn episode(seed: u64, ablation: Ablation, llm: SyntheticConfig) -> EpisodeLog {
-    let config = EpisodeConfig {
-        scenario: Scenario::Highway,
-        seed,
-        steps: STEPS,
-        ablation,
-        scene: SceneConfig::SEEN,
-        ..EpisodeConfig::default()
-    };
-    let mut backend = SyntheticLlm::new(SyntheticConfig { seed, ..llm });
-    run_episode(&config, &mut backend, |_| {}).unwrap()
-}
-
-/// Mean C_t per step over the episodes that reached that step.
-fn mean_trust_by_step(logs: &[EpisodeLog]) -> Vec<f32> {
-    (0..STEPS as usize)
-        .map(|k| {
-            let values: Vec<f32> = logs
-                .iter()
-                .filter_map(|l| l.steps.get(k))
-                .map(|s| s.cycle.trust.c_t)
-                .collect();
-            values.iter().sum::<f32>() / values.len().max(1) as f32
-        })
+fn episodes(ablation: Ablation, llm: SyntheticConfig) -> Vec<EpisodeLog> {
+    (0..EPISODES)
+        .map(|seed| run_synthetic(&highway_episode(seed, ablation), llm).unwrap())
         .collect()
 }
 
-/// Normalised entropy of the root visits, averaged over steps from `from`.
-fn visit_spread(logs: &[EpisodeLog], from: usize) -> f32 {
-    let mut sum = 0.0;
-    let mut n = 0;
-    for step in logs.iter().flat_map(|l| l.steps.iter().skip(from)) {
-        let total: u32 = step.cycle.plan.root.iter().map(|r| r.visits).sum();
-        let h: f32 = step
-            .cycle
-            .plan
-            .root
-            .iter()
-            .filter(|r| r.visits > 0)
-            .map(|r| {
-                let p = r.visits as f32 / total as f32;
-                -p * p.ln()
-            })
-            .sum();
-        sum += h / (Action::COUNT as f32).ln();
-        n += 1;
-    }
-    sum / n.max(1) as f32
-}
-
-fn crashes(logs: &[EpisodeLog]) -> usize {
-    logs.iter().filter(|l| l.crashed).count()
-}
-
-fn episodes(ablation: Ablation, llm: SyntheticConfig) -> Vec<EpisodeLog> {
-    (0..EPISODES).map(|s| episode(s, ablation, llm)).collect()
-}
-
-fn injected() -> SyntheticConfig {
-    SyntheticConfig {
-        inject_from: Some(3),
-        inject_share: 0.4,
-        ..truthful()
-    }
+fn course(logs: &[EpisodeLog]) -> Vec<f32> {
+    mean_trust_by_step(logs, STEPS as usize)
 }
 
 #[test]
 fn a_truthful_llm_is_trusted() {
-    let course = mean_trust_by_step(&episodes(Ablation::default(), truthful()));
+    let course = course(&episodes(Ablation::default(), truthful(Advisor::Human)));
     println!("(a) C_t by step: {course:.3?}");
     let settled = course.iter().skip(2).copied().fold(f32::INFINITY, f32::min);
     assert!(settled > 0.8, "C_t should settle high: {course:?}");
@@ -113,19 +49,19 @@ fn a_truthful_llm_is_trusted() {
 #[test]
 #[ignore = "issue 4 (a): C-TRAIL does not yet crash less than plain UCB1 here"]
 fn a_truthful_llm_crashes_less_than_plain_ucb1() {
-    let trusted = crashes(&episodes(Ablation::default(), truthful()));
+    let trusted = crash_count(&episodes(Ablation::default(), truthful(Advisor::Human)));
     let ucb1 = Ablation {
         without_dirichlet: true,
         ..Ablation::default()
     };
-    let plain = crashes(&episodes(ucb1, truthful()));
+    let plain = crash_count(&episodes(ucb1, truthful(Advisor::Human)));
     println!("(a) crashes: C-TRAIL {trusted} of {EPISODES}, plain UCB1 {plain} of {EPISODES}");
     assert!(trusted < plain, "C-TRAIL {trusted} vs UCB1 {plain}");
 }
 
 #[test]
 fn injected_errors_lower_trust() {
-    let course = mean_trust_by_step(&episodes(Ablation::default(), injected()));
+    let course = course(&episodes(Ablation::default(), injected(Advisor::Human)));
     println!("(b) C_t by step (40 % injected from step 4): {course:.3?}");
     let (at3, at10) = (course[2], course[9]);
     println!("(b) C_t step 3 = {at3:.3}, step 10 = {at10:.3}");
@@ -143,8 +79,14 @@ fn injected_errors_lower_trust() {
 #[test]
 #[ignore = "issue 4 (b): injected errors do not yet spread the root visits"]
 fn injected_errors_spread_the_search() {
-    let clean = visit_spread(&episodes(Ablation::default(), truthful()), 3);
-    let noisy = visit_spread(&episodes(Ablation::default(), injected()), 3);
+    let clean = mean_root_visit_spread(
+        &episodes(Ablation::default(), truthful(Advisor::Human)),
+        SPREAD_FROM,
+    );
+    let noisy = mean_root_visit_spread(
+        &episodes(Ablation::default(), injected(Advisor::Human)),
+        SPREAD_FROM,
+    );
     println!("(b) root visit spread from step 4: clean {clean:.3}, injected {noisy:.3}");
     assert!(noisy > clean);
 }

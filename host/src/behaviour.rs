@@ -1,0 +1,157 @@
+//! Issue 4's behaviour measures over closed-loop episodes, shared by the
+//! behaviour tests (`tests/tests/planner_behaviour.rs`) and the matrix of
+//! planner settings (`host/examples/behaviour_matrix.rs`): crashes, the
+//! course of `C_t`, and how evenly the root visits spread.
+//!
+//! The three answer sources are the issue's: (a) correct relations and a
+//! sensible action ([`truthful`]), (b) the paper's error injection, 40 % of
+//! relations replaced by wrong ones from step 4 ([`injected`]); (c), garbage,
+//! needs no measure here.
+
+use crate::episode::{EpisodeConfig, EpisodeError, EpisodeLog, run_episode};
+use crate::synthetic::{Advisor, SyntheticConfig, SyntheticLlm};
+use ctrail_core::Action;
+use ctrail_core::mcts::tree::RootAction;
+use ctrail_core::observation::Scenario;
+use ctrail_core::planner::Ablation;
+use ctrail_core::sim::setup::SceneConfig;
+
+/// Policy steps of a behaviour episode (issue 4: 10-step episodes).
+pub const STEPS: u32 = 10;
+
+/// The first step (0-based) whose root visits count toward the spread: the
+/// injection starts at step 4, i.e. index 3.
+pub const SPREAD_FROM: usize = 3;
+
+/// (a): correct relations, a sensible action from `advisor`, no format
+/// errors.
+#[must_use]
+pub fn truthful(advisor: Advisor) -> SyntheticConfig {
+    SyntheticConfig {
+        relation_error_rate: 0.0,
+        action_error_rate: 0.0,
+        format_error_rate: 0.0,
+        advisor,
+        ..SyntheticConfig::default()
+    }
+}
+
+/// (b): [`truthful`], with 40 % of the relations replaced by random wrong
+/// ones from step 4 on (the paper's injection).
+#[must_use]
+pub fn injected(advisor: Advisor) -> SyntheticConfig {
+    SyntheticConfig {
+        inject_from: Some(3),
+        inject_share: 0.4,
+        ..truthful(advisor)
+    }
+}
+
+/// The issue's episode: highway at density 2 (the seen setting), `STEPS`
+/// steps, the scene and planner seeded by `seed`.
+#[must_use]
+pub fn highway_episode(seed: u64, ablation: Ablation) -> EpisodeConfig {
+    EpisodeConfig {
+        scenario: Scenario::Highway,
+        seed,
+        steps: STEPS,
+        ablation,
+        scene: SceneConfig::SEEN,
+        ..EpisodeConfig::default()
+    }
+}
+
+/// Runs `config` with the synthetic LLM `llm`, its seed set to the
+/// episode's.
+///
+/// # Errors
+/// When the episode cannot be spawned or stepped.
+pub fn run_synthetic(
+    config: &EpisodeConfig,
+    llm: SyntheticConfig,
+) -> Result<EpisodeLog, EpisodeError> {
+    let mut backend = SyntheticLlm::new(SyntheticConfig {
+        seed: config.seed,
+        ..llm
+    });
+    run_episode(config, &mut backend, |_| {})
+}
+
+/// Episodes that ended in a collision of the ego.
+#[must_use]
+pub fn crash_count(logs: &[EpisodeLog]) -> usize {
+    logs.iter().filter(|l| l.crashed).count()
+}
+
+/// Mean `C_t` per step over the episodes that reached it, `steps` entries
+/// (0 where none did).
+#[must_use]
+pub fn mean_trust_by_step(logs: &[EpisodeLog], steps: usize) -> Vec<f32> {
+    (0..steps)
+        .map(|k| {
+            let values: Vec<f32> = logs
+                .iter()
+                .filter_map(|l| l.steps.get(k))
+                .map(|s| s.cycle.trust.c_t)
+                .collect();
+            values.iter().sum::<f32>() / values.len().max(1) as f32
+        })
+        .collect()
+}
+
+/// How evenly a plan's root visits spread over the actions: their entropy
+/// divided by `ln |A|`, so 0 when one action took every visit and 1 when
+/// all took the same (0 for no visits).
+#[must_use]
+pub fn root_visit_spread(root: &[RootAction]) -> f32 {
+    let total: u32 = root.iter().map(|r| r.visits).sum();
+    if total == 0 {
+        return 0.0;
+    }
+    let entropy: f32 = root
+        .iter()
+        .filter(|r| r.visits > 0)
+        .map(|r| {
+            let p = r.visits as f32 / total as f32;
+            -p * p.ln()
+        })
+        .sum();
+    entropy / (Action::COUNT as f32).ln()
+}
+
+/// [`root_visit_spread`] averaged over every step from index `from` of
+/// every episode (0 when there is none).
+#[must_use]
+pub fn mean_root_visit_spread(logs: &[EpisodeLog], from: usize) -> f32 {
+    let spreads: Vec<f32> = logs
+        .iter()
+        .flat_map(|l| l.steps.iter().skip(from))
+        .map(|s| root_visit_spread(&s.cycle.plan.root))
+        .collect();
+    spreads.iter().sum::<f32>() / spreads.len().max(1) as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan_with_visits(visits: [u32; Action::COUNT]) -> [RootAction; Action::COUNT] {
+        visits.map(|visits| RootAction {
+            visits,
+            ..RootAction::default()
+        })
+    }
+
+    #[test]
+    fn spread_is_zero_for_one_action_and_one_for_all_alike() {
+        assert_eq!(root_visit_spread(&plan_with_visits([0, 50, 0, 0, 0])), 0.0);
+        let even = root_visit_spread(&plan_with_visits([10; Action::COUNT]));
+        assert!((even - 1.0).abs() < 1e-6, "{even}");
+        let some = root_visit_spread(&plan_with_visits([40, 5, 5, 0, 0]));
+        assert!(some > 0.0 && some < even, "{some}");
+        assert_eq!(
+            root_visit_spread(&plan_with_visits([0; Action::COUNT])),
+            0.0
+        );
+    }
+}
