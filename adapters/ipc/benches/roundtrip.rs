@@ -5,22 +5,55 @@
 //!
 //! Fairness: on both transports both processes busy-poll (iceoryx2:
 //! `receive()` in a spin loop; socket: non-blocking reads in a spin loop),
-//! one message in flight. A third row shows the socket with blocking
-//! reads, as most socket code runs. Run on a quiet machine:
-//! `cargo bench -p ctrail-ipc --bench roundtrip` (`-- --messages N` for
-//! another count; the default is 100 000 per transport).
+//! one message in flight, neither pinned to a core. A third row shows the
+//! socket with blocking reads, as most socket code runs; it depends on the
+//! load more than the others (on an idle 2-vCPU guest a blocked reader's
+//! vCPU halts and is woken through the host: tens of µs; on a busy one a
+//! few µs).
+//!
+//! Three floors follow, to tell iceoryx2's cost from the machine's:
+//! iceoryx2 with an 8-byte `u64` each way (same quality of service as
+//! ctrail's services), iceoryx2 with both ends in one thread (its own
+//! instructions, no cross-core traffic at all), and two threads handing
+//! one cache line back and forth (no library: the hardware's floor). On
+//! the 2-vCPU KVM guest of this project they were 1.3–1.6 µs, 0.48–0.54
+//! µs and 0.27–0.30 µs, while ctrail's payloads took 1.4–1.5 µs: the
+//! payload size costs nothing measurable (zero copy), and iceoryx2's own
+//! instructions (about 5 000 per round trip, by callgrind) already exceed a
+//! tenth of the busy-polling socket's 4.2–4.5 µs. The rest is cache lines
+//! crossing cores: loaning reclaims chunks the peer released, sending
+//! pushes into the queue the peer polls, receiving reads the queue, the
+//! chunk and returns it. Tightening the services (at most 2 publishers,
+//! subscribers and nodes, one loan) saves about 20 ns per round trip alone
+//! in a thread and nothing measurable between processes; writing the
+//! payload in place instead of `write_payload` and pinning the two
+//! processes to the two cores made no difference either.
+//!
+//! Run on a quiet machine: `cargo bench -p ctrail-ipc --bench roundtrip`
+//! (`-- --messages N` for another count; the default is 100 000 per row).
+//! Busy-polling needs both cores: the load average is printed before and
+//! after.
 
+use core::sync::atomic::{AtomicU64, Ordering};
 use ctrail_core::Action;
 use ctrail_core::mcts::SelectionRule;
 use ctrail_core::observation::Observation;
 use ctrail_core::planner::Plan;
 use ctrail_ipc::link::{self, IpcArgs, Link};
 use ctrail_ipc::{ObservationMsg, PlanMsg};
+use iceoryx2::config::Config;
+use iceoryx2::node::{Node, NodeBuilder};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::{
+    FileName, LogLevel, PortFactory as _, SemanticString, ServiceName, set_log_level_from_env_or,
+};
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use std::error::Error;
 use std::io::{ErrorKind, Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 type Res<T> = Result<T, Box<dyn Error>>;
@@ -42,6 +75,9 @@ fn main() -> Res<()> {
     if let (Some(prefix), Some(root)) = (arg("--echo-iceoryx2"), arg("--root")) {
         return echo_iceoryx2(&ipc_args(prefix, root.into()));
     }
+    if let (Some(prefix), Some(root)) = (arg("--echo-tiny"), arg("--root")) {
+        return echo_tiny(&ipc_args(prefix, root.into()));
+    }
     if let Some(path) = arg("--echo-socket") {
         return echo_socket(Path::new(&path), arg("--blocking").is_some());
     }
@@ -60,12 +96,23 @@ fn main() -> Res<()> {
     let iox = ping_iceoryx2(&ipc_args(prefix.clone(), dir.join("iceoryx2")), messages)?;
     let busy = ping_socket(&dir.join("busy.sock"), messages, false)?;
     let blocking = ping_socket(&dir.join("blocking.sock"), messages, true)?;
+    let tiny = ping_tiny(&ipc_args(prefix.clone(), dir.join("iceoryx2")), messages)?;
+    let solo = solo_tiny(&ipc_args(prefix.clone(), dir.join("solo")), messages)?;
+    let threads = ping_threads(messages)?;
     println!();
     println!("transport                                  p50 µs    p99 µs   mean µs");
     for (name, r) in [
         ("iceoryx2 shared memory, busy-poll", &iox),
         ("Unix stream socket, busy-poll", &busy),
         ("Unix stream socket, blocking reads", &blocking),
+    ] {
+        println!("{name:<40} {:>8.2}  {:>8.2}  {:>8.2}", r.p50, r.p99, r.mean);
+    }
+    println!("floors, not ctrail's payload:");
+    for (name, r) in [
+        ("iceoryx2, an 8-byte u64 each way", &tiny),
+        ("iceoryx2, 8 bytes, both ends one thread", &solo),
+        ("two threads, one cache line each way", &threads),
     ] {
         println!("{name:<40} {:>8.2}  {:>8.2}  {:>8.2}", r.p50, r.p99, r.mean);
     }
@@ -160,12 +207,7 @@ fn ping_iceoryx2(ipc: &IpcArgs, messages: u64) -> Res<Summary> {
     let link = Link::open(ipc, "bench-ping")?;
     let observations = link.observation_publisher()?;
     let plans = link.plan_subscriber()?;
-    let root = ipc
-        .ipc_root
-        .as_ref()
-        .map(|p| p.display().to_string())
-        .unwrap_or_default();
-    let mut echo = spawn_self(&["--echo-iceoryx2", &ipc.ipc_prefix, "--root", &root])?;
+    let mut echo = spawn_echo("--echo-iceoryx2", ipc)?;
     let start = Instant::now();
     while link.observation_subscribers() == 0 || link.plan_publishers() == 0 {
         if start.elapsed() > Duration::from_secs(30) {
@@ -173,38 +215,17 @@ fn ping_iceoryx2(ipc: &IpcArgs, messages: u64) -> Res<Summary> {
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    // The first answer may need the echo to see this subscriber: re-send.
-    let mut answered = false;
-    while !answered {
-        link::connect(&observations)?;
-        link::publish(&observations, observation_msg(0))?;
-        let t = Instant::now();
-        while !answered && t.elapsed() < Duration::from_millis(100) {
-            if let Some(s) = plans.receive()? {
-                answered = s.payload().observation == 0;
-            }
-        }
-        if start.elapsed() > Duration::from_secs(30) {
-            return Err("the echo process does not answer".into());
-        }
-    }
-    let mut times = Vec::with_capacity(usize::try_from(messages)?);
     let mut msg = observation_msg(0);
-    for k in 1..=WARM_UP + messages {
-        let t = Instant::now();
-        msg.sequence = k;
-        link::publish(&observations, msg)?;
-        loop {
-            match plans.receive()? {
-                Some(s) if s.payload().observation == k => break,
-                Some(_) => {}
-                None => std::hint::spin_loop(),
-            }
-        }
-        if k > WARM_UP {
-            times.push(elapsed_ns(t));
-        }
-    }
+    let times = ping_loop(
+        messages,
+        || link::connect(&observations).map_err(Into::into),
+        |k| {
+            msg.sequence = k;
+            link::publish(&observations, msg)?;
+            Ok(())
+        },
+        || Ok(plans.receive()?.map(|s| s.payload().observation)),
+    )?;
     link::publish(&observations, observation_msg(STOP))?;
     echo.wait()?;
     Ok(summarise(times))
@@ -215,20 +236,226 @@ fn echo_iceoryx2(ipc: &IpcArgs) -> Res<()> {
     let observations = link.observation_subscriber()?;
     let plans = link.plan_publisher()?;
     let mut answer = plan_msg();
-    loop {
-        match observations.receive()? {
-            Some(s) => {
-                let sequence = s.payload().sequence;
-                drop(s);
-                if sequence == STOP {
-                    return Ok(());
-                }
-                answer.observation = sequence;
-                link::publish(&plans, answer)?;
+    echo_loop(
+        || Ok(observations.receive()?.map(|s| s.payload().sequence)),
+        |sequence| {
+            answer.observation = sequence;
+            link::publish(&plans, answer)?;
+            Ok(())
+        },
+    )
+}
+
+fn spawn_echo(flag: &str, ipc: &IpcArgs) -> Res<Child> {
+    let root = ipc
+        .ipc_root
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
+    spawn_self(&[flag, &ipc.ipc_prefix, "--root", &root])
+}
+
+/// The ping side of an iceoryx2 row: `send` publishes sequence `k`,
+/// `receive` returns the sequence an answer carries, if one is waiting.
+/// Until the echo has answered once, `connect` runs and the first
+/// message is re-sent (it may have gone out before the echo's subscriber
+/// was seen).
+fn ping_loop(
+    messages: u64,
+    mut connect: impl FnMut() -> Res<()>,
+    mut send: impl FnMut(u64) -> Res<()>,
+    mut receive: impl FnMut() -> Res<Option<u64>>,
+) -> Res<Vec<u64>> {
+    let start = Instant::now();
+    let mut answered = false;
+    while !answered {
+        connect()?;
+        send(0)?;
+        let t = Instant::now();
+        while !answered && t.elapsed() < Duration::from_millis(100) {
+            answered = receive()? == Some(0);
+        }
+        if start.elapsed() > Duration::from_secs(30) {
+            return Err("the echo process does not answer".into());
+        }
+    }
+    let mut times = Vec::with_capacity(usize::try_from(messages)?);
+    for k in 1..=WARM_UP + messages {
+        let t = Instant::now();
+        send(k)?;
+        loop {
+            match receive()? {
+                Some(s) if s == k => break,
+                Some(_) => {}
+                None => std::hint::spin_loop(),
             }
+        }
+        if k > WARM_UP {
+            times.push(elapsed_ns(t));
+        }
+    }
+    Ok(times)
+}
+
+/// The echo side of an iceoryx2 row: answers every sequence until
+/// [`STOP`].
+fn echo_loop(
+    mut receive: impl FnMut() -> Res<Option<u64>>,
+    mut answer: impl FnMut(u64) -> Res<()>,
+) -> Res<()> {
+    loop {
+        match receive()? {
+            Some(STOP) => return Ok(()),
+            Some(sequence) => answer(sequence)?,
             None => std::hint::spin_loop(),
         }
     }
+}
+
+/// Both directions of the tiny-payload row: a bare `u64` sequence number,
+/// with ctrail's quality of service.
+struct TinyServices {
+    node: Node<link::Service>,
+    out: PortFactory<link::Service, u64, ()>,
+    back: PortFactory<link::Service, u64, ()>,
+}
+
+fn tiny_services(ipc: &IpcArgs) -> Res<TinyServices> {
+    set_log_level_from_env_or(LogLevel::Error);
+    let mut config = Config::global_config().clone();
+    config.global.prefix = FileName::new(ipc.ipc_prefix.as_bytes())?;
+    if let Some(root) = &ipc.ipc_root {
+        let text = format!("{}/", root.display());
+        config
+            .global
+            .set_root_path(&iceoryx2::prelude::Path::new(text.as_bytes())?);
+    }
+    let node = NodeBuilder::new()
+        .config(&config)
+        .create::<link::Service>()?;
+    let service = |name: &str| -> Res<PortFactory<link::Service, u64, ()>> {
+        Ok(node
+            .service_builder(&ServiceName::new(name)?)
+            .publish_subscribe::<u64>()
+            .history_size(link::HISTORY)
+            .subscriber_max_buffer_size(link::BUFFER)
+            .open_or_create()?)
+    };
+    let out = service("ctrail-bench/tiny-out")?;
+    let back = service("ctrail-bench/tiny-back")?;
+    Ok(TinyServices { node, out, back })
+}
+
+fn ping_tiny(ipc: &IpcArgs, messages: u64) -> Res<Summary> {
+    let tiny = tiny_services(ipc)?;
+    let out = tiny.out.publisher_builder().create()?;
+    let back = tiny.back.subscriber_builder().create()?;
+    let mut echo = spawn_echo("--echo-tiny", ipc)?;
+    let start = Instant::now();
+    while tiny.out.dynamic_config().number_of_subscribers() == 0
+        || tiny.back.dynamic_config().number_of_publishers() == 0
+    {
+        if start.elapsed() > Duration::from_secs(30) {
+            return Err("the echo process did not connect".into());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let times = ping_loop(
+        messages,
+        || Ok(out.update_connections()?),
+        |k| {
+            out.loan_uninit()?.write_payload(k).send()?;
+            Ok(())
+        },
+        || Ok(back.receive()?.map(|s| *s.payload())),
+    )?;
+    out.loan_uninit()?.write_payload(STOP).send()?;
+    echo.wait()?;
+    drop(tiny.node);
+    Ok(summarise(times))
+}
+
+fn echo_tiny(ipc: &IpcArgs) -> Res<()> {
+    let tiny = tiny_services(ipc)?;
+    let out = tiny.out.subscriber_builder().create()?;
+    let back = tiny.back.publisher_builder().create()?;
+    echo_loop(
+        || Ok(out.receive()?.map(|s| *s.payload())),
+        |sequence| {
+            back.loan_uninit()?.write_payload(sequence).send()?;
+            Ok(())
+        },
+    )
+}
+
+/// iceoryx2's own cost without any cross-core traffic: one thread
+/// publishes, receives, answers and receives the answer, on the
+/// tiny-payload services.
+fn solo_tiny(ipc: &IpcArgs, messages: u64) -> Res<Summary> {
+    let tiny = tiny_services(ipc)?;
+    let (out, out_sub) = (
+        tiny.out.publisher_builder().create()?,
+        tiny.out.subscriber_builder().create()?,
+    );
+    let (back, back_sub) = (
+        tiny.back.publisher_builder().create()?,
+        tiny.back.subscriber_builder().create()?,
+    );
+    let mut times = Vec::with_capacity(usize::try_from(messages)?);
+    for k in 1..=WARM_UP + messages {
+        let t = Instant::now();
+        out.loan_uninit()?.write_payload(k).send()?;
+        let seen = out_sub.receive()?.map(|s| *s.payload());
+        back.loan_uninit()?
+            .write_payload(seen.unwrap_or(0))
+            .send()?;
+        if back_sub.receive()?.map(|s| *s.payload()) != Some(k) {
+            return Err("a sample went missing within one thread".into());
+        }
+        if k > WARM_UP {
+            times.push(elapsed_ns(t));
+        }
+    }
+    Ok(summarise(times))
+}
+
+/// One cache line, aligned so that the two flags never share one.
+#[repr(align(64))]
+struct Line(AtomicU64);
+
+/// The hardware's floor: two threads of this process hand a sequence
+/// number back and forth through one cache line each way, spinning.
+fn ping_threads(messages: u64) -> Res<Summary> {
+    let lines = Arc::new([Line(AtomicU64::new(0)), Line(AtomicU64::new(0))]);
+    let theirs = Arc::clone(&lines);
+    let echo = std::thread::spawn(move || {
+        let [ping, pong] = &*theirs;
+        let mut last = 0;
+        while last != STOP {
+            let k = ping.0.load(Ordering::Acquire);
+            if k == last {
+                std::hint::spin_loop();
+            } else {
+                last = k;
+                pong.0.store(k, Ordering::Release);
+            }
+        }
+    });
+    let [ping, pong] = &*lines;
+    let mut times = Vec::with_capacity(usize::try_from(messages)?);
+    for k in 1..=WARM_UP + messages {
+        let t = Instant::now();
+        ping.0.store(k, Ordering::Release);
+        while pong.0.load(Ordering::Acquire) != k {
+            std::hint::spin_loop();
+        }
+        if k > WARM_UP {
+            times.push(elapsed_ns(t));
+        }
+    }
+    ping.0.store(STOP, Ordering::Release);
+    echo.join().map_err(|_| "the echo thread panicked")?;
+    Ok(summarise(times))
 }
 
 /// Reads exactly `buf.len()` bytes, spinning on `WouldBlock` when the
