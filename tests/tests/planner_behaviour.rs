@@ -37,15 +37,13 @@ fn a_truthful_llm_is_trusted() {
 }
 
 /// Issue 4 (a) asks for fewer crashes than plain UCB1 with the same
-/// budget. Not met, so this runs on request (`--ignored`) and fails there.
-/// Measured at K = 50: C-TRAIL 1 of 20, UCB1 0 of 20 with the default
-/// (human-like) advisor. Over 100 seeds with the expert advisor
-/// (`Advisor::Expert`, 200 simulations): K = 50, C-TRAIL 2, UCB1 1
-/// (C-TRAIL with the mean of α instead of a draw: 0); K = 10, C-TRAIL 15,
-/// UCB1 5 (mean of α: 3). With `C_t` near 1, α sums to about 3.7, so the
-/// single Dirichlet draw per cycle (SPEC §7) can put much of π on an action
-/// the answers did not recommend, and PUCT follows it; and UCB1 at K = 50
-/// crashes so rarely here that there is almost nothing to gain.
+/// budget. Not met with SPEC's defaults, so this runs on request
+/// (`--ignored`) and fails there: at K = 50, 1 of 20 against 0 of 20 here,
+/// 6 of 100 against 0 over seeds 0–99. `docs/behaviour.md` shows why, with
+/// the `behaviour_matrix` example: SPEC §7's EMA of α keeps π on the last
+/// cycles' advice and its single draw can hand π to an action nobody
+/// advised; with the mean of α and no EMA C-TRAIL crashes less than UCB1
+/// in three of four advisor × budget cells.
 #[test]
 #[ignore = "issue 4 (a): C-TRAIL does not yet crash less than plain UCB1 here"]
 fn a_truthful_llm_crashes_less_than_plain_ucb1() {
@@ -69,13 +67,12 @@ fn injected_errors_lower_trust() {
 }
 
 /// Issue 4 (b) asks for root visits spread more evenly under injection.
-/// Not met at K = 50; runs on request. Measured (normalised entropy of the
-/// root visits from step 4): clean 0.505, injected 0.408 (human-like
-/// advisor, 20 seeds); 0.550 and 0.436 (expert advisor, 100 seeds). Under
-/// SPEC §8's PUCT, `C_t` scales the prior's bonus, the rule's only
-/// exploration term, so a lower `C_t` makes the search follow `Q` more
-/// greedily. At K = 10 the order turns (0.819 clean, 0.836 injected), as
-/// greedy choices on one-rollout estimates keep switching.
+/// Not met at K = 50 with SPEC's defaults; runs on request. Measured
+/// (normalised entropy of the root visits from step 4, seeds 0–99): 0.486
+/// clean, 0.423 injected. Under SPEC §8's PUCT `C_t` scales the prior's
+/// bonus, the rule's only exploration term, so lower trust makes the search
+/// follow `Q` more greedily; see `docs/behaviour.md` for the settings
+/// under which the order turns.
 #[test]
 #[ignore = "issue 4 (b): injected errors do not yet spread the root visits"]
 fn injected_errors_spread_the_search() {
