@@ -236,7 +236,50 @@ fn sim_with_aggressive_npcs_reports_their_cut_ins() {
     let bad = sim(&["--aggressive", "1.5", "--steps", "1"], &tmp.0);
     let (_, stderr) = text(&bad);
     assert!(!bad.status.success());
-    assert!(stderr.contains("--aggressive takes a share"), "{stderr}");
+    assert!(
+        stderr.contains("aggressive share must lie in [0, 1]"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn run_with_aggressive_npcs_records_and_draws_them() {
+    let tmp = TempDir::new("run-aggressive");
+    let out_dir = tmp.0.join("out");
+    let run = |share: &str| {
+        ctrail()
+            .args([
+                "run",
+                "--seed",
+                "2",
+                "--steps",
+                "3",
+                "--aggressive",
+                share,
+                "--out",
+            ])
+            .arg(&out_dir)
+            .current_dir(&tmp.0)
+            .output()
+            .unwrap()
+    };
+    let out = run("0.3");
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    let log = run_json(&out_dir);
+    let share = &log["config"]["scene"]["aggressive"]["share"];
+    assert!((share.as_f64().unwrap() - 0.3).abs() < 1e-6, "{share}");
+    assert_svg(
+        &out_dir.join("trajectory.svg"),
+        "aggressive (cuts in front of the ego)",
+    );
+    let bad = run("1.5");
+    let (_, stderr) = text(&bad);
+    assert!(!bad.status.success());
+    assert!(
+        stderr.contains("aggressive share must lie in [0, 1]"),
+        "{stderr}"
+    );
 }
 
 #[test]

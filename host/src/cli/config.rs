@@ -44,6 +44,9 @@ pub struct EpisodeFile {
     pub vehicles: Option<u16>,
     /// highway-env's `vehicles_density`.
     pub density: Option<f32>,
+    /// Share of the NPCs that cut in front of the ego (the paper's
+    /// robustness test: 0.3); none when left out.
+    pub aggressive: Option<f32>,
     /// The paper's ablation "without trust".
     pub without_trust: bool,
     /// The paper's ablation "without Dirichlet policy".

@@ -646,6 +646,7 @@ pub fn trajectory(log: &EpisodeLog, road: &RoadNetwork, snapshots: &[Snapshot]) 
             "at end".to_owned(),
         ),
     ];
+    entries.extend(aggressive_entry(snapshots.iter()));
     if snapshots.iter().any(|s| s.bodies.iter().any(|b| b.crashed)) {
         entries.push((
             Swatch::Line(r##"stroke="#ff9f1c" stroke-width="3""##.to_owned()),
@@ -653,6 +654,20 @@ pub fn trajectory(log: &EpisodeLog, road: &RoadNetwork, snapshots: &[Snapshot]) 
         ));
     }
     finish_with_legend(svg, &frame, width, &entries)
+}
+
+/// The legend entry of the aggressive vehicles, when a snapshot has one.
+fn aggressive_entry<'a>(
+    mut snapshots: impl Iterator<Item = &'a Snapshot>,
+) -> Option<(Swatch, String)> {
+    snapshots
+        .any(|s| s.bodies.iter().any(|b| b.aggressive))
+        .then(|| {
+            (
+                Swatch::Box(format!(r#"fill="{AGGRESSIVE}" stroke="{AGGRESSIVE_EDGE}""#)),
+                "aggressive (cuts in front of the ego)".to_owned(),
+            )
+        })
 }
 
 /// A line of `trust.svg`: label, colour, stroke width, and what it reads.
@@ -949,15 +964,7 @@ pub fn scene(
             "other vehicles (IDM/MOBIL)".to_owned(),
         ),
     ];
-    if snapshots
-        .iter()
-        .any(|s| s.bodies.iter().any(|b| b.aggressive))
-    {
-        entries.push((
-            Swatch::Box(format!(r#"fill="{AGGRESSIVE}" stroke="{AGGRESSIVE_EDGE}""#)),
-            "aggressive (cuts in front of the ego)".to_owned(),
-        ));
-    }
+    entries.extend(aggressive_entry(snapshots.iter()));
     entries.extend([
         (
             Swatch::Line(format!(

@@ -90,6 +90,24 @@ impl From<LlmFault> for CliError {
     }
 }
 
+/// `scene` with `share` of its NPCs aggressive (the paper's robustness
+/// test), or unchanged for `None`.
+///
+/// # Errors
+/// When `share` is not in `[0, 1]`.
+pub fn with_aggressive(
+    scene: ctrail_core::sim::setup::SceneConfig,
+    share: Option<f32>,
+) -> Result<ctrail_core::sim::setup::SceneConfig, CliError> {
+    match share {
+        Some(share) if !(0.0..=1.0).contains(&share) => Err(CliError(format!(
+            "the aggressive share must lie in [0, 1], not {share}"
+        ))),
+        Some(share) => Ok(scene.with_aggressive(share)),
+        None => Ok(scene),
+    }
+}
+
 /// An I/O error with the path it concerns.
 pub fn io_error(path: &std::path::Path, e: &std::io::Error) -> CliError {
     CliError(format!("{}: {e}", path.display()))

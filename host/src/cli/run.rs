@@ -5,7 +5,7 @@
 
 use super::config::{self, FileConfig, ScenePreset};
 use super::figures::{self, Snapshot};
-use super::{CliError, ScenarioArg, WorldModelArg, io_error, median};
+use super::{CliError, ScenarioArg, WorldModelArg, io_error, median, with_aggressive};
 use clap::Args;
 use ctrail_core::observation::Scenario;
 use ctrail_core::planner::Ablation;
@@ -38,6 +38,10 @@ pub struct RunArgs {
     /// What the search simulates [default: simulator].
     #[arg(long, value_enum)]
     pub world_model: Option<WorldModelArg>,
+    /// Make this share of the NPCs aggressive, in [0, 1] (the paper's
+    /// robustness test: 0.3; README, "Aggressive NPCs") [default: none].
+    #[arg(long, value_name = "SHARE")]
+    pub aggressive: Option<f32>,
     /// The planner and its LLM.
     #[command(flatten)]
     pub planner: PlannerArgs,
@@ -103,8 +107,10 @@ fn parse_seconds(text: &str) -> Result<Duration, String> {
 }
 
 /// The episode the flags and the file describe.
-#[must_use]
-pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
+///
+/// # Errors
+/// When the aggressive share is not in `[0, 1]`.
+pub fn episode_config(args: &RunArgs, file: &FileConfig) -> Result<EpisodeConfig, CliError> {
     let e = &file.episode;
     let defaults = EpisodeConfig::default();
     let mut scene = match e.scene {
@@ -114,7 +120,8 @@ pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
     scene.lanes = e.lanes.unwrap_or(scene.lanes);
     scene.vehicles = e.vehicles.unwrap_or(scene.vehicles);
     scene.density = e.density.unwrap_or(scene.density);
-    EpisodeConfig {
+    let scene = with_aggressive(scene, args.aggressive.or(e.aggressive))?;
+    Ok(EpisodeConfig {
         scenario: args
             .scenario
             .or(e.scenario)
@@ -126,7 +133,7 @@ pub fn episode_config(args: &RunArgs, file: &FileConfig) -> EpisodeConfig {
             .or(e.world_model)
             .map_or(defaults.world_model, Into::into),
         ..planner_config(&args.planner, file)
-    }
+    })
 }
 
 /// What the planner flags and the file say of the planner (seed, `M`,
@@ -369,7 +376,7 @@ pub fn replay(log: &EpisodeLog) -> Result<(RoadNetwork, Vec<Snapshot>), CliError
 /// not an error: its steps run degraded.
 pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let file = args.planner.file_config()?;
-    let episode = episode_config(args, &file);
+    let episode = episode_config(args, &file)?;
     let mut backend = backend(&args.planner, &file, &episode)?;
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(

@@ -3,7 +3,7 @@
 //! the simulator does.
 
 use super::figures::{self, Snapshot};
-use super::{CliError, ScenarioArg, io_error};
+use super::{CliError, ScenarioArg, io_error, with_aggressive};
 use clap::{Args, ValueEnum};
 use ctrail_core::Action;
 use ctrail_core::observation::Scenario;
@@ -157,15 +157,7 @@ fn scene_ids(driven: &Driven, keep: impl Fn(CutIn) -> bool) -> Vec<String> {
 /// When the scene cannot be built or stepped, or the figure cannot be written.
 pub fn run(args: &SimArgs) -> Result<(), CliError> {
     let scenario = Scenario::from(args.scenario);
-    let config = match args.aggressive {
-        Some(share) if !(0.0..=1.0).contains(&share) => {
-            return Err(CliError(format!(
-                "--aggressive takes a share in [0, 1], not {share}"
-            )));
-        }
-        Some(share) => SceneConfig::SEEN.with_aggressive(share),
-        None => SceneConfig::SEEN,
-    };
+    let config = with_aggressive(SceneConfig::SEEN, args.aggressive)?;
     let scene: World = spawn_scene(scenario, &config, args.seed)?;
     let ego_id = scene.ego().map(|e| e.id).ok_or(SimError::NoEgo)?;
     let mut driven = match args.policy {
