@@ -376,14 +376,23 @@ impl<const N: usize, const L: usize> World<N, L> {
         self.time += 1.0 / f32::from(self.config.policy_frequency);
         let frames = self.config.frames_per_step();
         let mut occupancy = LaneOccupancy::default();
-        occupancy.rebuild(&self.road, &self.vehicles, &self.objects);
+        // Only IDM decisions read who is on which lane. Without an IDM
+        // vehicle (the ego alone, as SPEC §6.5 predicts it) every frame
+        // re-assigns the lanes and nothing else.
+        let read = self
+            .vehicles
+            .iter()
+            .any(|v| matches!(v.driver, Driver::Idm(_)));
+        if read {
+            occupancy.rebuild(&self.road, &self.vehicles, &self.objects);
+        }
         let mut action = Action::Idle;
         for frame in 0..frames {
             let meta = command(frame);
             if let Some(a) = meta {
                 action = a;
             }
-            let more = frame + 1 < frames;
+            let more = read && frame + 1 < frames;
             self.frame_with(Some(ego), meta, &mut occupancy, more);
         }
         let outcome = reward::evaluate(self, action);
