@@ -748,21 +748,36 @@ fn wrap(x: f32) -> f32 {
     if (-PI..PI).contains(&x) { x } else { far(x) }
 }
 
-/// Vehicles per chunk of [`LaneOccupancy::index_straight`].
+/// Most vehicles per chunk of [`LaneOccupancy::index_straight`].
 const CHUNK: usize = 16;
 
-/// The compensated positions and headings of up to [`CHUNK`] vehicles,
-/// one array per quantity.
-#[derive(Clone, Copy, Default)]
-struct Chunk {
-    x: [f32; CHUNK],
-    y: [f32; CHUNK],
-    carry_x: [f32; CHUNK],
-    carry_y: [f32; CHUNK],
-    heading: [f32; CHUNK],
+/// The compensated positions and headings of up to `W` vehicles, one
+/// array per quantity.
+#[derive(Clone, Copy)]
+struct Chunk<const W: usize> {
+    x: [f32; W],
+    y: [f32; W],
+    carry_x: [f32; W],
+    carry_y: [f32; W],
+    heading: [f32; W],
 }
 
-impl Chunk {
+impl<const W: usize> Chunk<W> {
+    /// The state of `vehicles` (at most `W`), zeros after them.
+    fn of(vehicles: &[Vehicle]) -> Self {
+        let mut at = Self {
+            x: [0.0; W],
+            y: [0.0; W],
+            carry_x: [0.0; W],
+            carry_y: [0.0; W],
+            heading: [0.0; W],
+        };
+        for (i, v) in vehicles.iter().enumerate() {
+            at.set(i, v);
+        }
+        at
+    }
+
     fn set(&mut self, i: usize, v: &Vehicle) {
         let slots = (
             self.x.get_mut(i),
@@ -782,10 +797,10 @@ impl Chunk {
     /// `StraightLane.local_coordinates` of the compensated points) and the
     /// heading relative to the lane, not yet wrapped.
     #[inline(always)]
-    fn on(&self, f: &Flat) -> ([f32; CHUNK], [f32; CHUNK], [f32; CHUNK]) {
-        let mut s = [0.0f32; CHUNK];
-        let mut r = [0.0f32; CHUNK];
-        let mut w = [0.0f32; CHUNK];
+    fn on(&self, f: &Flat) -> ([f32; W], [f32; W], [f32; W]) {
+        let mut s = [0.0f32; W];
+        let mut r = [0.0f32; W];
+        let mut w = [0.0f32; W];
         let points = self
             .x
             .iter()
@@ -1145,7 +1160,10 @@ impl<const L: usize> LaneOccupancy<L> {
     /// `lanes` straight lanes, from `flat`. Vehicles go by chunks of
     /// [`CHUNK`], their state gathered into arrays, so that the geometry of
     /// a chunk on a lane compiles to vector instructions (the same IEEE
-    /// operations in the same order, element by element).
+    /// operations in the same order, element by element). A last chunk of
+    /// 1, up to 4 or up to 8 vehicles (the ego alone of SPEC §6.5's
+    /// prediction, a small scene) goes in arrays of that width, not
+    /// computing 16 lanes of padding.
     #[inline(never)]
     fn index_straight<const MEMBERS: bool>(
         &mut self,
@@ -1153,85 +1171,110 @@ impl<const L: usize> LaneOccupancy<L> {
         mut closest: Option<&mut [u8; MAX_FUSED]>,
         lanes: usize,
     ) -> usize {
-        use crate::math::abs;
-        let flat = self.flat.get(..lanes).unwrap_or(&[]);
-        let (list, complete) = (&mut self.found, &mut self.complete);
         let mut found = 0usize;
-        for (c, chunk) in vehicles.chunks(CHUNK).enumerate() {
-            let first = c * CHUNK;
-            let mut at = Chunk::default();
-            for (i, v) in chunk.iter().enumerate() {
-                at.set(i, v);
-            }
-            let mut best_d = [0.0f32; CHUNK];
-            let mut best_lane = [0u8; CHUNK];
-            // The chunk's vehicles, one bit each.
-            let live = u32::MAX >> (32 - chunk.len().min(CHUNK));
-            for (k, f) in flat.iter().enumerate() {
-                let id = u8::try_from(k).unwrap_or(NO_LANE);
-                let (s, r, w) = at.on(f);
-                // `distance_with_heading`: `|r| + max(s - length, 0) +
-                // max(-s, 0) + |angle|`. The maxima are written as
-                // selections, which vectorise; they differ from `f32::max`
-                // only in the sign of a zero, which no sum or comparison
-                // of these non-negative distances can tell.
-                let positive = |x: f32| if x > 0.0 { x } else { 0.0 };
-                let mut d = [0.0f32; CHUNK];
-                let mut wrapped = false;
-                for (((d, &s), &r), &w) in d.iter_mut().zip(&s).zip(&r).zip(&w) {
-                    *d = abs(r) + positive(s - f.length) + positive(0.0 - s) + abs(w);
-                    wrapped |= !(-core::f32::consts::PI..core::f32::consts::PI).contains(&w);
+        let mut first = 0usize;
+        while let Some(rest) = vehicles.get(first..).filter(|r| !r.is_empty()) {
+            let closest = closest.as_deref_mut();
+            let (found_now, taken) = match rest.len() {
+                0..=1 => self.chunk_straight::<MEMBERS, 1>(rest, first, closest, lanes, found),
+                2..=4 => self.chunk_straight::<MEMBERS, 4>(rest, first, closest, lanes, found),
+                5..=8 => self.chunk_straight::<MEMBERS, 8>(rest, first, closest, lanes, found),
+                _ => {
+                    let chunk = rest.get(..CHUNK).unwrap_or(rest);
+                    self.chunk_straight::<MEMBERS, CHUNK>(chunk, first, closest, lanes, found)
                 }
-                // An angle out of [-π, π) is wrapped first (rarely needed).
-                if wrapped {
-                    for (((d, &s), &r), &w) in d.iter_mut().zip(&s).zip(&r).zip(&w) {
-                        let angle = abs(wrap(w));
-                        *d = abs(r) + positive(s - f.length) + positive(0.0 - s) + angle;
-                    }
-                }
-                // The first minimum wins, as `np.argmin`.
-                if k == 0 {
-                    best_d = d;
-                    best_lane = [id; CHUNK];
-                } else {
-                    for ((bd, bl), &d) in best_d.iter_mut().zip(best_lane.iter_mut()).zip(&d) {
-                        let better = d < *bd;
-                        *bd = if better { d } else { *bd };
-                        *bl = if better { id } else { *bl };
-                    }
-                }
-                // `on_lane(margin = 1)`, as one bit per vehicle of the chunk:
-                // a vehicle is on one or two of the lanes, so visiting the
-                // set bits records its memberships without a pass over
-                // every (vehicle, lane) pair.
-                if !MEMBERS {
-                    continue;
-                }
-                let mut on = [false; CHUNK];
-                for ((on, &s), &r) in on.iter_mut().zip(&s).zip(&r) {
-                    *on = (abs(r) <= f.half_width) & (-VEHICLE_LENGTH <= s) & (s < f.end);
-                }
-                let mut bits = 0u32;
-                for (k, &on) in on.iter().enumerate() {
-                    bits |= u32::from(on) << k;
-                }
-                bits &= live;
-                while bits != 0 {
-                    let i = bits.trailing_zeros() as usize;
-                    bits &= bits - 1;
-                    let who = u16::try_from(first + i).unwrap_or(NOBODY);
-                    let s = s.get(i).copied().unwrap_or(f32::NAN);
-                    found = record(list, complete, found, true, Membership { lane: id, who, s });
-                }
-            }
-            if let Some(closest) = closest.as_deref_mut() {
-                let slots = closest.iter_mut().skip(first).take(chunk.len());
-                for (slot, &l) in slots.zip(&best_lane) {
-                    *slot = if flat.is_empty() { NO_LANE } else { l };
-                }
-            }
+            };
+            found = found_now;
+            first += taken;
         }
         found
+    }
+
+    /// [`LaneOccupancy::index_straight`] for the `chunk` of (at most `W`)
+    /// vehicles from rank `first` on, after `found` memberships. Returns
+    /// the memberships found so far and the vehicles taken.
+    #[inline(always)]
+    fn chunk_straight<const MEMBERS: bool, const W: usize>(
+        &mut self,
+        chunk: &[Vehicle],
+        first: usize,
+        closest: Option<&mut [u8; MAX_FUSED]>,
+        lanes: usize,
+        mut found: usize,
+    ) -> (usize, usize) {
+        use crate::math::abs;
+        let chunk = chunk.get(..W).unwrap_or(chunk);
+        let flat = self.flat.get(..lanes).unwrap_or(&[]);
+        let (list, complete) = (&mut self.found, &mut self.complete);
+        let at = Chunk::<W>::of(chunk);
+        let mut best_d = [0.0f32; W];
+        let mut best_lane = [0u8; W];
+        // The chunk's vehicles, one bit each.
+        let live = u32::MAX >> (32 - chunk.len().clamp(1, 32));
+        for (k, f) in flat.iter().enumerate() {
+            let id = u8::try_from(k).unwrap_or(NO_LANE);
+            let (s, r, w) = at.on(f);
+            // `distance_with_heading`: `|r| + max(s - length, 0) +
+            // max(-s, 0) + |angle|`. The maxima are written as
+            // selections, which vectorise; they differ from `f32::max`
+            // only in the sign of a zero, which no sum or comparison
+            // of these non-negative distances can tell.
+            let positive = |x: f32| if x > 0.0 { x } else { 0.0 };
+            let mut d = [0.0f32; W];
+            let mut wrapped = false;
+            for (((d, &s), &r), &w) in d.iter_mut().zip(&s).zip(&r).zip(&w) {
+                *d = abs(r) + positive(s - f.length) + positive(0.0 - s) + abs(w);
+                wrapped |= !(-core::f32::consts::PI..core::f32::consts::PI).contains(&w);
+            }
+            // An angle out of [-π, π) is wrapped first (rarely needed).
+            if wrapped {
+                for (((d, &s), &r), &w) in d.iter_mut().zip(&s).zip(&r).zip(&w) {
+                    let angle = abs(wrap(w));
+                    *d = abs(r) + positive(s - f.length) + positive(0.0 - s) + angle;
+                }
+            }
+            // The first minimum wins, as `np.argmin`.
+            if k == 0 {
+                best_d = d;
+                best_lane = [id; W];
+            } else {
+                for ((bd, bl), &d) in best_d.iter_mut().zip(best_lane.iter_mut()).zip(&d) {
+                    let better = d < *bd;
+                    *bd = if better { d } else { *bd };
+                    *bl = if better { id } else { *bl };
+                }
+            }
+            // `on_lane(margin = 1)`, as one bit per vehicle of the chunk:
+            // a vehicle is on one or two of the lanes, so visiting the
+            // set bits records its memberships without a pass over
+            // every (vehicle, lane) pair.
+            if !MEMBERS {
+                continue;
+            }
+            let mut on = [false; W];
+            for ((on, &s), &r) in on.iter_mut().zip(&s).zip(&r) {
+                *on = (abs(r) <= f.half_width) & (-VEHICLE_LENGTH <= s) & (s < f.end);
+            }
+            let mut bits = 0u32;
+            for (k, &on) in on.iter().enumerate() {
+                bits |= u32::from(on) << k;
+            }
+            bits &= live;
+            while bits != 0 {
+                let i = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let who = u16::try_from(first + i).unwrap_or(NOBODY);
+                let s = s.get(i).copied().unwrap_or(f32::NAN);
+                found = record(list, complete, found, true, Membership { lane: id, who, s });
+            }
+        }
+        if let Some(closest) = closest {
+            let slots = closest.iter_mut().skip(first).take(chunk.len());
+            for (slot, &l) in slots.zip(&best_lane) {
+                *slot = if flat.is_empty() { NO_LANE } else { l };
+            }
+        }
+        (found, chunk.len())
     }
 
     /// [`record`] into this index.
