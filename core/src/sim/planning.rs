@@ -308,13 +308,7 @@ impl<const N: usize, const L: usize> PlanningModel for World<N, L> {
     }
 
     fn without_traffic(&self) -> Self {
-        let mut alone = self.clone();
-        while let Some(k) = (0..alone.vehicles().len()).find(|&k| Some(k) != alone.ego_index()) {
-            if alone.remove_vehicle(k).is_err() {
-                break;
-            }
-        }
-        alone
+        self.ego_alone()
     }
 
     fn ego_state(&self) -> KinematicState {

@@ -339,6 +339,29 @@ impl<const N: usize, const L: usize> World<N, L> {
         }
     }
 
+    /// The same world with the ego alone, at rank 0 (no vehicle when it
+    /// has no ego): what removing every other vehicle with
+    /// [`World::remove_vehicle`] leaves, without shifting the list once per
+    /// removal.
+    #[must_use]
+    pub fn ego_alone(&self) -> Self {
+        let mut vehicles = heapless::Vec::new();
+        if let Some(&ego) = self.ego() {
+            let _ = vehicles.push(ego);
+        }
+        Self {
+            config: self.config,
+            road: self.road.clone(),
+            ego: (!vehicles.is_empty()).then_some(0),
+            vehicles,
+            objects: self.objects.clone(),
+            time: self.time,
+            frames: self.frames,
+            rules: self.rules,
+            regulation: self.regulation,
+        }
+    }
+
     /// Removes vehicle `k`, keeping the others' order (`road.vehicles.remove`).
     /// The ego cannot be removed.
     pub fn remove_vehicle(&mut self, k: usize) -> Result<Vehicle, SimError> {
@@ -676,6 +699,33 @@ mod tests {
         assert_eq!(core::mem::size_of::<World<16, 8>>(), 3040);
         // The lane index `World::step` keeps on its stack for one step.
         assert_eq!(core::mem::size_of::<LaneOccupancy<32>>(), 6544);
+    }
+
+    #[test]
+    fn the_ego_alone_is_what_removing_every_other_vehicle_leaves() {
+        let cfg = HighwayConfig {
+            lanes_count: 3,
+            ..HighwayConfig::default()
+        };
+        for ego in 0..4u32 {
+            let mut w: World<8, 4> = highway_world(&cfg, SimConfig::default()).unwrap();
+            for k in 0..4u32 {
+                let lane = u8::try_from(k % 3).unwrap();
+                w.push_vehicle(init(k, 20.0 * k as f32, lane, 25.0, k != ego))
+                    .unwrap();
+            }
+            w.step(Action::Faster).unwrap();
+            let mut removed = w.clone();
+            while let Some(k) =
+                (0..removed.vehicles().len()).find(|&k| Some(k) != removed.ego_index())
+            {
+                removed.remove_vehicle(k).unwrap();
+            }
+            assert_eq!(w.ego_alone(), removed);
+            assert_eq!(w.ego_alone().ego().map(|e| e.id), Some(ego));
+        }
+        let empty: World<8, 4> = highway_world(&cfg, SimConfig::default()).unwrap();
+        assert_eq!(empty.ego_alone(), empty);
     }
 
     #[test]
