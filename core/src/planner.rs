@@ -299,8 +299,11 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         }
 
         let mut fresh: heapless::Vec<FreshTrust, N> = heapless::Vec::new();
-        let mut rows: heapless::Vec<(VehicleObservation, RelationVotes, crate::Relation), N> =
-            heapless::Vec::new();
+        // Per neighbour: its observation, majority relation and oracle.
+        let mut rows: heapless::Vec<
+            (VehicleObservation, Option<crate::Relation>, crate::Relation),
+            N,
+        > = heapless::Vec::new();
         let mut rpa = (0u32, 0u32);
         for other in &observation.neighbours {
             let oracle = relation::relation(ego.pose(), other.x, other.y, &cfg.relation)
@@ -327,7 +330,8 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
                 .and_then(|e| e.predicted)
                 .unwrap_or(observed);
             // SPEC §6.2: the lane term is relation consistency.
-            predicted.lane = if votes.majority() == Some(oracle) {
+            let majority = votes.majority();
+            predicted.lane = if majority == Some(oracle) {
                 observed.lane
             } else {
                 observed.lane.wrapping_add(1)
@@ -341,7 +345,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
                     kin: fresh_kin,
                 },
             };
-            if fresh.push(entry).is_err() || rows.push((*other, votes, oracle)).is_err() {
+            if fresh.push(entry).is_err() || rows.push((*other, majority, oracle)).is_err() {
                 return Err(PlanError::Trust(TrustError::TableFull));
             }
         }
@@ -364,7 +368,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
             .map_err(PlanError::Trust)?;
         let mut neighbours: heapless::Vec<NeighbourTrust, N> = heapless::Vec::new();
         let mut relation_trust: heapless::Vec<f32, N> = heapless::Vec::new();
-        for ((other, votes, oracle), f) in rows.iter().zip(&fresh) {
+        for ((other, majority, oracle), f) in rows.iter().zip(&fresh) {
             let pair = table.get(other.id).map(|e| e.trust).unwrap_or(f.trust);
             let c0i = trust::gate(pair.llm, pair.kin, &cfg.trust).map_err(PlanError::Trust)?;
             let _ = relation_trust.push(c0i);
@@ -374,7 +378,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
                 fresh_kin: f.trust.kin,
                 trust: pair,
                 relation_trust: c0i,
-                majority: votes.majority(),
+                majority: *majority,
                 oracle: *oracle,
             });
         }
