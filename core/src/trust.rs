@@ -184,9 +184,10 @@ pub fn kinematic_trust(
     let speed = (1.0 - math::abs(predicted.speed - observed.speed) / config.v_max).max(0.0);
     let accel = math::exp(-config.lambda_acc * math::abs(predicted.accel - observed.accel));
     // cos(a - b) expanded, so that two finite headings never overflow into
-    // cos(inf) = NaN.
-    let heading = math::cos(predicted.heading) * math::cos(observed.heading)
-        + math::sin(predicted.heading) * math::sin(observed.heading);
+    // cos(inf) = NaN. `sin_cos` gives exactly `sin` and `cos`, in one call.
+    let (sin_p, cos_p) = math::sin_cos(predicted.heading);
+    let (sin_o, cos_o) = math::sin_cos(observed.heading);
+    let heading = cos_p * cos_o + sin_p * sin_o;
     let lane = if predicted.lane == observed.lane {
         1.0
     } else {
