@@ -863,6 +863,18 @@ pub struct LaneOccupancy<const L: usize> {
     /// (`lane == NO_LANE` when it is not on it, or beyond `MAX_FUSED` vehicles).
     own: [Own; MAX_FUSED],
     complete: bool,
+    /// Whether `flat` is copied from the network on every index or kept.
+    geometry: Geometry,
+}
+
+/// Whether [`LaneOccupancy`] copies the lanes' geometry on every index.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Geometry {
+    /// Copied on every index: callers may pass another network each time.
+    Copied,
+    /// Copied on the first index, then kept (whether every lane is
+    /// straight, once known): the caller passes one unchanged network.
+    Kept(Option<bool>),
 }
 
 /// A vehicle's neighbours on its own lane, as member tags (`NOBODY` for
@@ -895,6 +907,7 @@ impl<const L: usize> Default for LaneOccupancy<L> {
             flat: [Flat::default(); L],
             own: [Own::NONE; MAX_FUSED],
             complete: false,
+            geometry: Geometry::Copied,
         }
     }
 }
@@ -913,6 +926,13 @@ impl<const L: usize> LaneOccupancy<L> {
     pub fn rebuild(&mut self, net: &RoadNetwork<L>, vehicles: &[Vehicle], objects: &[Obstacle]) {
         self.index(net, vehicles, objects, None, true);
         self.locate(net, vehicles);
+    }
+
+    /// Promises that every later call passes the same network, unchanged
+    /// (a world's road during one policy step), so the lanes' geometry is
+    /// copied once, not on every frame.
+    pub(super) fn keep_geometry(&mut self) {
+        self.geometry = Geometry::Kept(None);
     }
 
     /// Re-indexes after the vehicles moved, and re-assigns each vehicle's
@@ -1056,7 +1076,15 @@ impl<const L: usize> LaneOccupancy<L> {
             && objects.len() < usize::from(u8::MAX)
             && net.lanes.len() <= L;
         let mut found = 0usize;
-        let straight = self.flatten(net);
+        let straight = match self.geometry {
+            Geometry::Kept(Some(straight)) => straight,
+            Geometry::Kept(None) => {
+                let straight = self.flatten(net);
+                self.geometry = Geometry::Kept(Some(straight));
+                straight
+            }
+            Geometry::Copied => self.flatten(net),
+        };
         if straight {
             let lanes = net.lanes.len();
             found = if members {

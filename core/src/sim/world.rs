@@ -399,6 +399,8 @@ impl<const N: usize, const L: usize> World<N, L> {
         self.time += 1.0 / f32::from(self.config.policy_frequency);
         let frames = self.config.frames_per_step();
         let mut occupancy = LaneOccupancy::default();
+        // The road stays as it is for the whole step.
+        occupancy.keep_geometry();
         // Only IDM decisions read who is on which lane. Without an IDM
         // vehicle (the ego alone, as SPEC §6.5 predicts it) every frame
         // re-assigns the lanes and nothing else.
