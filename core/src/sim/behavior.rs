@@ -268,7 +268,9 @@ impl<'a, const L: usize> Scene<'a, L> {
 
     /// `IDMVehicle.act()` for the deciding vehicle `me`, which receives
     /// the new targets, timer and command. A crashed vehicle keeps its
-    /// command.
+    /// command. Inlined into `Road.act`'s loop, its one caller, which then
+    /// does not copy the scene to the stack for every vehicle.
+    #[inline(always)]
     pub fn idm_act(&self, me: &mut Vehicle) {
         let Driver::Idm(state) = me.driver else {
             return;
