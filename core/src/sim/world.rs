@@ -546,10 +546,11 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// (which beyond 64 vehicles it does).
     fn collide(&mut self, dt: f32) {
         let n = self.vehicles.len();
-        let mut by_x = [(0.0f32, 0u8); N];
+        let mut by_x: heapless::Vec<(f32, u8), N> = heapless::Vec::new();
         let mut vmax = 0.0f32;
-        for ((e, k), v) in by_x.iter_mut().zip(0u8..).zip(self.vehicles.iter()) {
-            *e = (v.position.x, k);
+        for (v, k) in self.vehicles.iter().zip(0u8..) {
+            // Never full: one entry per vehicle.
+            let _ = by_x.push((v.position.x, k));
             vmax = vmax.max(v.speed);
         }
         // Pre-check radius for two vehicles: (d_a + d_b)/2 + a.speed dt, plus
@@ -558,7 +559,7 @@ impl<const N: usize, const L: usize> World<N, L> {
         let mut partners = [0u64; N];
         let swept = n <= 64;
         if swept {
-            let by_x = by_x.get_mut(..n).unwrap_or(&mut []);
+            let by_x = by_x.as_mut_slice();
             // Insertion sort: vehicles are mostly listed in x order already
             // (highway-env spawns each ahead of the previous), so this is ~linear.
             for i in 1..by_x.len() {
