@@ -396,13 +396,17 @@ impl<const N: usize> TrustTable<N> {
                 newcomers += 1;
             }
         }
-        let evictable = self
-            .entries
-            .iter()
-            .filter(|e| !fresh.iter().any(|f| f.id == e.id))
-            .count();
-        if newcomers > N.saturating_sub(self.entries.len()) + evictable {
-            return Err(TrustError::TableFull);
+        // Entries to evict are counted only when the free slots do not suffice.
+        let free = N.saturating_sub(self.entries.len());
+        if newcomers > free {
+            let evictable = self
+                .entries
+                .iter()
+                .filter(|e| !fresh.iter().any(|f| f.id == e.id))
+                .count();
+            if newcomers > free + evictable {
+                return Err(TrustError::TableFull);
+            }
         }
 
         self.cycle = self.cycle.wrapping_add(1);
