@@ -339,6 +339,29 @@ impl<const N: usize, const L: usize> World<N, L> {
         }
     }
 
+    /// The same world with the ego alone, at rank 0 (no vehicle when it
+    /// has no ego): what removing every other vehicle with
+    /// [`World::remove_vehicle`] leaves, without shifting the list once per
+    /// removal.
+    #[must_use]
+    pub fn ego_alone(&self) -> Self {
+        let mut vehicles = heapless::Vec::new();
+        if let Some(&ego) = self.ego() {
+            let _ = vehicles.push(ego);
+        }
+        Self {
+            config: self.config,
+            road: self.road.clone(),
+            ego: (!vehicles.is_empty()).then_some(0),
+            vehicles,
+            objects: self.objects.clone(),
+            time: self.time,
+            frames: self.frames,
+            rules: self.rules,
+            regulation: self.regulation,
+        }
+    }
+
     /// Removes vehicle `k`, keeping the others' order (`road.vehicles.remove`).
     /// The ego cannot be removed.
     pub fn remove_vehicle(&mut self, k: usize) -> Result<Vehicle, SimError> {
@@ -376,14 +399,25 @@ impl<const N: usize, const L: usize> World<N, L> {
         self.time += 1.0 / f32::from(self.config.policy_frequency);
         let frames = self.config.frames_per_step();
         let mut occupancy = LaneOccupancy::default();
-        occupancy.rebuild(&self.road, &self.vehicles, &self.objects);
+        // The road stays as it is for the whole step.
+        occupancy.keep_geometry();
+        // Only IDM decisions read who is on which lane. Without an IDM
+        // vehicle (the ego alone, as SPEC §6.5 predicts it) every frame
+        // re-assigns the lanes and nothing else.
+        let read = self
+            .vehicles
+            .iter()
+            .any(|v| matches!(v.driver, Driver::Idm(_)));
+        if read {
+            occupancy.rebuild(&self.road, &self.vehicles, &self.objects);
+        }
         let mut action = Action::Idle;
         for frame in 0..frames {
             let meta = command(frame);
             if let Some(a) = meta {
                 action = a;
             }
-            let more = frame + 1 < frames;
+            let more = read && frame + 1 < frames;
             self.frame_with(Some(ego), meta, &mut occupancy, more);
         }
         let outcome = reward::evaluate(self, action);
@@ -512,10 +546,11 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// (which beyond 64 vehicles it does).
     fn collide(&mut self, dt: f32) {
         let n = self.vehicles.len();
-        let mut by_x = [(0.0f32, 0u8); N];
+        let mut by_x: heapless::Vec<(f32, u8), N> = heapless::Vec::new();
         let mut vmax = 0.0f32;
-        for ((e, k), v) in by_x.iter_mut().zip(0u8..).zip(self.vehicles.iter()) {
-            *e = (v.position.x, k);
+        for (v, k) in self.vehicles.iter().zip(0u8..) {
+            // Never full: one entry per vehicle.
+            let _ = by_x.push((v.position.x, k));
             vmax = vmax.max(v.speed);
         }
         // Pre-check radius for two vehicles: (d_a + d_b)/2 + a.speed dt, plus
@@ -524,7 +559,7 @@ impl<const N: usize, const L: usize> World<N, L> {
         let mut partners = [0u64; N];
         let swept = n <= 64;
         if swept {
-            let by_x = by_x.get_mut(..n).unwrap_or(&mut []);
+            let by_x = by_x.as_mut_slice();
             // Insertion sort: vehicles are mostly listed in x order already
             // (highway-env spawns each ahead of the previous), so this is ~linear.
             for i in 1..by_x.len() {
@@ -667,6 +702,33 @@ mod tests {
         assert_eq!(core::mem::size_of::<World<16, 8>>(), 3040);
         // The lane index `World::step` keeps on its stack for one step.
         assert_eq!(core::mem::size_of::<LaneOccupancy<32>>(), 6544);
+    }
+
+    #[test]
+    fn the_ego_alone_is_what_removing_every_other_vehicle_leaves() {
+        let cfg = HighwayConfig {
+            lanes_count: 3,
+            ..HighwayConfig::default()
+        };
+        for ego in 0..4u32 {
+            let mut w: World<8, 4> = highway_world(&cfg, SimConfig::default()).unwrap();
+            for k in 0..4u32 {
+                let lane = u8::try_from(k % 3).unwrap();
+                w.push_vehicle(init(k, 20.0 * k as f32, lane, 25.0, k != ego))
+                    .unwrap();
+            }
+            w.step(Action::Faster).unwrap();
+            let mut removed = w.clone();
+            while let Some(k) =
+                (0..removed.vehicles().len()).find(|&k| Some(k) != removed.ego_index())
+            {
+                removed.remove_vehicle(k).unwrap();
+            }
+            assert_eq!(w.ego_alone(), removed);
+            assert_eq!(w.ego_alone().ego().map(|e| e.id), Some(ego));
+        }
+        let empty: World<8, 4> = highway_world(&cfg, SimConfig::default()).unwrap();
+        assert_eq!(empty.ego_alone(), empty);
     }
 
     #[test]
