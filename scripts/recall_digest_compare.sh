@@ -11,23 +11,6 @@ set -euo pipefail
 rev=${1:?usage: scripts/recall_digest_compare.sh REV [SEEDS] [CYCLES]}
 seeds=${2:-200}
 cycles=${3:-3}
-root=$(git rev-parse --show-toplevel)
-tmp=$(mktemp -d)
-trap 'rm -rf "$tmp"' EXIT
-git -C "$root" archive "$rev" | tar -x -C "$tmp"
-mkdir -p "$tmp/host/examples"
-cp "$root/host/examples/recall_digest.rs" "$tmp/host/examples/"
-run() {
-  (cd "$1" && CARGO_TARGET_DIR="$2" cargo run -q --release -p ctrail-host \
-    --example recall_digest -- digest "$seeds" "$cycles")
-}
-run "$tmp" "$tmp/target" > "$tmp/rev.txt"
-run "$root" "${CARGO_TARGET_DIR:-$root/target}" > "$tmp/here.txt"
-lines=$(wc -l < "$tmp/here.txt")
-if cmp -s "$tmp/rev.txt" "$tmp/here.txt"; then
-  echo "identical to $rev: $lines cycle digests ($seeds seeds, up to $cycles cycles, 4 scenarios, seen, unseen and aggressive)"
-else
-  echo "differs from $rev:"
-  diff "$tmp/rev.txt" "$tmp/here.txt" | head -5
-  exit 1
-fi
+exec "$(dirname "$0")/digest_compare.sh" ctrail-host host/examples/recall_digest.rs \
+  "cycle digests ($seeds seeds, up to $cycles cycles, 4 scenarios, seen, unseen and aggressive)" \
+  "$rev" digest "$seeds" "$cycles"

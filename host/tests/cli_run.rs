@@ -54,6 +54,16 @@ fn assert_svg(path: &Path, element: &str) {
     assert!(svg.contains(element), "{}: no {element}", path.display());
 }
 
+/// The command failed, saying the aggressive share is out of range.
+fn assert_refused_share(out: &Output) {
+    let (_, stderr) = text(out);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("aggressive share must lie in [0, 1]"),
+        "{stderr}"
+    );
+}
+
 fn run_json(dir: &Path) -> Value {
     let text = std::fs::read_to_string(dir.join("run.json")).unwrap();
     serde_json::from_str(&text).unwrap()
@@ -234,12 +244,7 @@ fn sim_with_aggressive_npcs_reports_their_cut_ins() {
         "aggressive (cuts in front of the ego)",
     );
     let bad = sim(&["--aggressive", "1.5", "--steps", "1"], &tmp.0);
-    let (_, stderr) = text(&bad);
-    assert!(!bad.status.success());
-    assert!(
-        stderr.contains("aggressive share must lie in [0, 1]"),
-        "{stderr}"
-    );
+    assert_refused_share(&bad);
 }
 
 #[test]
@@ -274,12 +279,7 @@ fn run_with_aggressive_npcs_records_and_draws_them() {
         "aggressive (cuts in front of the ego)",
     );
     let bad = run("1.5");
-    let (_, stderr) = text(&bad);
-    assert!(!bad.status.success());
-    assert!(
-        stderr.contains("aggressive share must lie in [0, 1]"),
-        "{stderr}"
-    );
+    assert_refused_share(&bad);
 }
 
 #[test]
