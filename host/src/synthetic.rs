@@ -529,12 +529,19 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_expert_is_reproducible_avoids_a_slow_leader_and_uses_a_free_road() {
+    /// [`scene`] with 712 slow, 30 m ahead in the ego's lane, and 992
+    /// beside it on the right.
+    fn slow_leader_scene() -> Observation {
         let mut obs = scene();
         obs.neighbours[1].x = obs.ego.x + 30.0;
         obs.neighbours[1].speed = 15.0;
         obs.neighbours[0].x = obs.ego.x + 2.0;
+        obs
+    }
+
+    #[test]
+    fn the_expert_is_reproducible_avoids_a_slow_leader_and_uses_a_free_road() {
+        let obs = slow_leader_scene();
         let action = expert_action(&obs, 200, 3);
         assert_eq!(action, expert_action(&obs, 200, 3));
         assert_ne!(action, Action::Faster, "it would close on the slow leader");
@@ -560,11 +567,7 @@ mod tests {
 
     #[test]
     fn the_sensible_action_keeps_clear_and_uses_a_free_road() {
-        // 712 slow, 30 m ahead in the ego's lane; 992 beside on the right.
-        let mut obs = scene();
-        obs.neighbours[1].x = obs.ego.x + 30.0;
-        obs.neighbours[1].speed = 15.0;
-        obs.neighbours[0].x = obs.ego.x + 2.0;
+        let obs = slow_leader_scene();
         let action = sensible_action(&obs);
         assert!(
             matches!(action, Action::Slower | Action::LaneRight),
