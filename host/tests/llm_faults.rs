@@ -363,6 +363,33 @@ fn a_reply_slower_than_the_deadline_is_cut_off_at_the_deadline() {
 }
 
 #[test]
+fn a_request_timeout_clipped_to_the_deadline_is_the_deadline_missed() {
+    // `--deadline` clips the request timeout to the cycle's deadline: both
+    // timers then fire together, and either way round the answers missed
+    // the deadline (a busy machine once woke the request's timer first).
+    let server =
+        Server::start(|_, body| Reply::ok(honest(body, "late")).after(Duration::from_secs(3)));
+    let deadline = Duration::from_millis(300);
+    for _ in 0..5 {
+        let mut b = backend(OpenAiConfig {
+            cycle_deadline: deadline,
+            request_timeout: deadline,
+            ..config(server.url())
+        });
+        let cycle = ask(&mut b, 2);
+        assert!(cycle.deadline_missed, "{cycle:?}");
+        assert!(
+            cycle
+                .answers
+                .iter()
+                .all(|a| a.text == Err(LlmFault::DeadlineMissed)),
+            "{cycle:?}"
+        );
+        assert!(!cycle.faults.contains(&LlmFault::Timeout), "{cycle:?}");
+    }
+}
+
+#[test]
 fn answers_in_by_the_deadline_are_kept_and_the_rest_missed() {
     // Ignores n; the first single is fast, the others too slow.
     let server = Server::start(|i, _| {

@@ -456,10 +456,12 @@ async fn run_cycle(shared: Arc<Shared>, plan: Plan) -> (Vec<Option<LlmAnswer>>, 
     let deadline = tokio::time::sleep_until(tokio::time::Instant::from_std(shared.deadline));
     tokio::pin!(deadline);
     loop {
+        // The deadline first: an answer that lands in the same wake-up as
+        // the deadline is already late.
         let joined = tokio::select! {
             biased;
-            joined = tasks.join_next_with_id() => joined,
             () = &mut deadline => break,
+            joined = tasks.join_next_with_id() => joined,
         };
         let (id, outcome) = match joined {
             None => break,
@@ -585,6 +587,14 @@ async fn send(shared: Arc<Shared>, body: Vec<u8>, attempts: Arc<AtomicU32>) -> O
                 };
             }
             Err((fault, retry_after)) => {
+                // The request's timeout is clipped to the cycle's deadline
+                // (`--deadline`), so a timeout at or past the deadline is
+                // the deadline missed, whichever timer the runtime woke first.
+                let fault = if fault == LlmFault::Timeout && Instant::now() >= shared.deadline {
+                    LlmFault::DeadlineMissed
+                } else {
+                    fault
+                };
                 shared.record(&fault);
                 if !fault.is_retryable() || made > shared.max_retries {
                     fault
