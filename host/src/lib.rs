@@ -10,6 +10,7 @@
 
 pub mod behaviour;
 pub mod conform;
+pub mod dataset;
 pub mod episode;
 pub mod llm;
 pub mod prompt;

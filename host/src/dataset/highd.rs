@@ -1,0 +1,208 @@
+//! highD's three files of one recording.
+//!
+//! - `NN_recordingMeta.csv`: `frameRate`, `locationId`, `speedLimit` (m/s,
+//!   −1 for none), `upperLaneMarkings` and `lowerLaneMarkings` (the y of
+//!   each marking, `;`-separated, top to bottom).
+//! - `NN_tracksMeta.csv`: per `id` its `width` (the length along x),
+//!   `height` (the width across), `class` and `drivingDirection`.
+//! - `NN_tracks.csv`: per `frame` and `id` the bounding box's upper-left
+//!   corner `x`, `y` and size `width`, `height`, `xVelocity`, `yVelocity`,
+//!   `xAcceleration`, `yAcceleration` and `laneId`. The other columns
+//!   (headways, neighbour ids) are not read.
+//!
+//! A state's centre is the box's centre; its heading is the direction of
+//! its velocity, or of travel (`drivingDirection`) below 0.1 m/s.
+
+use super::table::Table;
+use super::{
+    DatasetError, DatasetKind, Layout, LoadPolicy, Recording, Skipped, TrackMeta, TrackState,
+    VehicleClass, assemble_tracks, recording_file,
+};
+use std::collections::BTreeMap;
+use std::f32::consts::PI;
+use std::path::Path;
+
+/// Loads highD recording `id` from `dir`.
+///
+/// # Errors
+/// See [`super::load`].
+pub fn load(dir: &Path, id: u32, policy: LoadPolicy) -> Result<Recording, DatasetError> {
+    let mut skipped = Skipped::new(policy);
+    let (frame_rate, location, speed_limit, layout) =
+        recording_meta(&recording_file(dir, id, "recordingMeta"))?;
+    let meta = tracks_meta(&recording_file(dir, id, "tracksMeta"), &mut skipped)?;
+    let path = recording_file(dir, id, "tracks");
+    let states = track_states(&path, &meta, &mut skipped)?;
+    let tracks = assemble_tracks(&path, states, &meta, &mut skipped)?;
+    Ok(Recording {
+        kind: DatasetKind::HighD,
+        id,
+        location,
+        frame_rate,
+        speed_limit,
+        layout,
+        tracks,
+        skipped: skipped.rows,
+    })
+}
+
+fn recording_meta(path: &Path) -> Result<(f32, u32, Option<f32>, Layout), DatasetError> {
+    let mut t = Table::open(path)?;
+    let columns = [
+        t.column("frameRate")?,
+        t.column("locationId")?,
+        t.column("speedLimit")?,
+        t.column("upperLaneMarkings")?,
+        t.column("lowerLaneMarkings")?,
+    ];
+    let [rate, location, limit, upper, lower] = columns;
+    let row = t.first_row()?;
+    let frame_rate = row.number(rate).map_err(super::RowError::into_meta)?;
+    if frame_rate <= 0.0 {
+        return Err(row.error(Some(rate), "must be positive").into_meta());
+    }
+    let location = row.index(location).map_err(super::RowError::into_meta)?;
+    let limit = row.number(limit).map_err(super::RowError::into_meta)?;
+    let markings = |column| -> Result<Vec<f32>, DatasetError> {
+        let text = row.text(column);
+        let values: Result<Vec<f32>, _> = text
+            .split(';')
+            .filter(|v| !v.trim().is_empty())
+            .map(|v| {
+                v.trim()
+                    .parse::<f32>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or(v)
+            })
+            .collect();
+        let values = values.map_err(|v| {
+            row.error(Some(column), format!("{v:?} is not a number"))
+                .into_meta()
+        })?;
+        if values.len() < 2 || values.windows(2).any(|w| matches!(w, [a, b] if a >= b)) {
+            return Err(row
+                .error(
+                    Some(column),
+                    format!("{text:?}: needs two or more markings, top to bottom"),
+                )
+                .into_meta());
+        }
+        Ok(values)
+    };
+    let layout = Layout::Highway {
+        upper: markings(upper)?,
+        lower: markings(lower)?,
+    };
+    let speed_limit = (limit > 0.0).then_some(limit);
+    Ok((frame_rate, location, speed_limit, layout))
+}
+
+fn tracks_meta(
+    path: &Path,
+    skipped: &mut Skipped,
+) -> Result<BTreeMap<u32, TrackMeta>, DatasetError> {
+    let mut t = Table::open(path)?;
+    let [id, width, height, class, direction] = [
+        t.column("id")?,
+        t.column("width")?,
+        t.column("height")?,
+        t.column("class")?,
+        t.column("drivingDirection")?,
+    ];
+    let mut meta = BTreeMap::new();
+    for row in t.rows() {
+        let parsed = row.and_then(|row| {
+            let key = row.index(id)?;
+            let length = row.number(width)?;
+            let breadth = row.number(height)?;
+            let dir = row.integer(direction)?;
+            let dir = u8::try_from(dir)
+                .ok()
+                .filter(|d| *d == 1 || *d == 2)
+                .ok_or_else(|| row.error(Some(direction), format!("{dir} is neither 1 nor 2")))?;
+            if length <= 0.0 || breadth <= 0.0 {
+                return Err(row.error(Some(width), "a size must be positive"));
+            }
+            if meta.contains_key(&key) {
+                return Err(row.error(Some(id), format!("track {key} repeats")));
+            }
+            Ok((
+                key,
+                TrackMeta {
+                    class: VehicleClass::from_label(row.text(class)),
+                    length,
+                    width: breadth,
+                    driving_direction: Some(dir),
+                },
+            ))
+        });
+        match parsed {
+            Ok((key, m)) => {
+                meta.insert(key, m);
+            }
+            Err(e) => skipped.keep(e)?,
+        }
+    }
+    Ok(meta)
+}
+
+fn track_states(
+    path: &Path,
+    meta: &BTreeMap<u32, TrackMeta>,
+    skipped: &mut Skipped,
+) -> Result<Vec<(u32, u64, TrackState)>, DatasetError> {
+    let mut t = Table::open(path)?;
+    let [frame, id, x, y, width, height] = [
+        t.column("frame")?,
+        t.column("id")?,
+        t.column("x")?,
+        t.column("y")?,
+        t.column("width")?,
+        t.column("height")?,
+    ];
+    let [vx, vy, ax, ay, lane] = [
+        t.column("xVelocity")?,
+        t.column("yVelocity")?,
+        t.column("xAcceleration")?,
+        t.column("yAcceleration")?,
+        t.column("laneId")?,
+    ];
+    let mut states = Vec::new();
+    for row in t.rows() {
+        let parsed = row.and_then(|row| {
+            let key = row.index(id)?;
+            let (vx, vy) = (row.number(vx)?, row.number(vy)?);
+            let lane_id = row.integer(lane)?;
+            let lane_id = i32::try_from(lane_id)
+                .map_err(|_| row.error(Some(lane), format!("{lane_id} is out of range")))?;
+            let towards_minus_x = meta
+                .get(&key)
+                .is_some_and(|m| m.driving_direction == Some(1));
+            let heading = if vx.hypot(vy) >= 0.1 {
+                vy.atan2(vx)
+            } else if towards_minus_x {
+                PI
+            } else {
+                0.0
+            };
+            let state = TrackState {
+                frame: row.index(frame)?,
+                x: row.number(x)? + row.number(width)? / 2.0,
+                y: row.number(y)? + row.number(height)? / 2.0,
+                heading,
+                vx,
+                vy,
+                ax: row.number(ax)?,
+                ay: row.number(ay)?,
+                lane_id: Some(lane_id),
+            };
+            Ok((key, row.line(), state))
+        });
+        match parsed {
+            Ok(s) => states.push(s),
+            Err(e) => skipped.keep(e)?,
+        }
+    }
+    Ok(states)
+}

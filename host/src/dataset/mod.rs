@@ -1,0 +1,448 @@
+//! Recordings of the levelXData drone datasets highD (German motorways)
+//! and rounD (German roundabouts), read from their CSV files into one
+//! shape: the recording's frame rate, speed limit and road layout, and per
+//! track its class, size and one state per frame, in the dataset's own
+//! coordinates. The paper evaluates on both (SPEC §9: the reference is the
+//! logged human trajectory); [`crate::replay`] drives the planner through
+//! them.
+//!
+//! A recording `NN` is three files in one folder: `NN_tracks.csv`,
+//! `NN_tracksMeta.csv` and `NN_recordingMeta.csv`. A missing file or
+//! column is a [`DatasetError`]. A broken row (a field that is not a finite
+//! number, a wrong field count, a repeated frame, a track without its meta
+//! row) is a [`RowError`] naming file, line, column and why: under
+//! [`LoadPolicy::Strict`] the first one fails the load; under
+//! [`LoadPolicy::SkipBrokenRows`] (the default) the row is left out and
+//! kept in [`Recording::skipped`], so nothing is dropped unseen.
+
+pub mod highd;
+pub mod round;
+mod table;
+
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// Which dataset a recording comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum DatasetKind {
+    /// highD: straight motorway stretches, two carriageways.
+    HighD,
+    /// rounD: roundabouts.
+    RounD,
+}
+
+impl DatasetKind {
+    /// Both kinds.
+    pub const ALL: [DatasetKind; 2] = [DatasetKind::HighD, DatasetKind::RounD];
+
+    /// The lower-case name (`highd`, `round`).
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            DatasetKind::HighD => "highd",
+            DatasetKind::RounD => "round",
+        }
+    }
+
+    /// Parses a name in any case.
+    #[must_use]
+    pub fn from_name(name: &str) -> Option<DatasetKind> {
+        DatasetKind::ALL
+            .into_iter()
+            .find(|k| k.name().eq_ignore_ascii_case(name))
+    }
+}
+
+/// The road users the datasets label.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum VehicleClass {
+    /// A car.
+    Car,
+    /// A truck.
+    Truck,
+    /// A van.
+    Van,
+    /// A bus.
+    Bus,
+    /// A trailer (rounD tracks trailers of their own).
+    Trailer,
+    /// A motorcycle.
+    Motorcycle,
+    /// A bicycle.
+    Bicycle,
+    /// A pedestrian.
+    Pedestrian,
+    /// A label ctrail does not know.
+    Other,
+}
+
+impl VehicleClass {
+    /// The class a label names, in any case (`Car`, `truck_bus`, …).
+    #[must_use]
+    pub fn from_label(label: &str) -> VehicleClass {
+        match label.to_ascii_lowercase().as_str() {
+            "car" => VehicleClass::Car,
+            "truck" | "truck_bus" => VehicleClass::Truck,
+            "van" => VehicleClass::Van,
+            "bus" => VehicleClass::Bus,
+            "trailer" => VehicleClass::Trailer,
+            "motorcycle" => VehicleClass::Motorcycle,
+            "bicycle" => VehicleClass::Bicycle,
+            "pedestrian" => VehicleClass::Pedestrian,
+            _ => VehicleClass::Other,
+        }
+    }
+
+    /// Whether it is a motor vehicle on the carriageway (what the planner
+    /// sees as a neighbour; pedestrians and bicycles are not).
+    #[must_use]
+    pub const fn is_motor_vehicle(self) -> bool {
+        matches!(
+            self,
+            VehicleClass::Car
+                | VehicleClass::Truck
+                | VehicleClass::Van
+                | VehicleClass::Bus
+                | VehicleClass::Trailer
+                | VehicleClass::Motorcycle
+        )
+    }
+}
+
+/// One track at one frame, in the dataset's coordinates (m, m/s, m/s²).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TrackState {
+    /// The frame.
+    pub frame: u32,
+    /// Centre, x.
+    pub x: f32,
+    /// Centre, y (highD: image-aligned, growing downwards; rounD: up).
+    pub y: f32,
+    /// Heading, rad, from +x towards +y (highD has none: the direction of
+    /// its velocity, or of travel when standing).
+    pub heading: f32,
+    /// Velocity, x.
+    pub vx: f32,
+    /// Velocity, y.
+    pub vy: f32,
+    /// Acceleration, x.
+    pub ax: f32,
+    /// Acceleration, y.
+    pub ay: f32,
+    /// highD's `laneId` (rounD has no lanes).
+    pub lane_id: Option<i32>,
+}
+
+impl TrackState {
+    /// Speed, m/s.
+    #[must_use]
+    pub fn speed(&self) -> f32 {
+        self.vx.hypot(self.vy)
+    }
+
+    /// Acceleration along the heading, m/s².
+    #[must_use]
+    pub fn longitudinal_accel(&self) -> f32 {
+        let (s, c) = self.heading.sin_cos();
+        self.ax * c + self.ay * s
+    }
+}
+
+/// One road user's track.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Track {
+    /// Its id in the recording.
+    pub id: u32,
+    /// What it is.
+    pub class: VehicleClass,
+    /// Length, m.
+    pub length: f32,
+    /// Width, m.
+    pub width: f32,
+    /// highD's `drivingDirection`: 1 drives towards −x (upper carriageway),
+    /// 2 towards +x (lower). rounD has none.
+    pub driving_direction: Option<u8>,
+    /// Its states, one per frame, in frame order.
+    pub states: Vec<TrackState>,
+}
+
+impl Track {
+    /// Its state at `frame`, if it was tracked then.
+    #[must_use]
+    pub fn at(&self, frame: u32) -> Option<&TrackState> {
+        // Frames are contiguous in the datasets; a gap falls back to search.
+        let first = self.states.first()?.frame;
+        let direct = frame
+            .checked_sub(first)
+            .and_then(|k| self.states.get(k as usize))
+            .filter(|s| s.frame == frame);
+        direct.or_else(|| {
+            self.states
+                .binary_search_by_key(&frame, |s| s.frame)
+                .ok()
+                .and_then(|k| self.states.get(k))
+        })
+    }
+
+    /// Its first and last frame.
+    #[must_use]
+    pub fn frames(&self) -> Option<(u32, u32)> {
+        Some((self.states.first()?.frame, self.states.last()?.frame))
+    }
+}
+
+/// The road a recording shows.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub enum Layout {
+    /// highD: the y of each lane marking, top to bottom, of the upper
+    /// carriageway (driving towards −x) and of the lower one (towards +x).
+    Highway {
+        /// `upperLaneMarkings`.
+        upper: Vec<f32>,
+        /// `lowerLaneMarkings`.
+        lower: Vec<f32>,
+    },
+    /// rounD: a roundabout (its geometry is not in the CSV files).
+    Roundabout,
+}
+
+/// One recording.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Recording {
+    /// The dataset.
+    pub kind: DatasetKind,
+    /// The recording's id.
+    pub id: u32,
+    /// The location's id.
+    pub location: u32,
+    /// Frames per second.
+    pub frame_rate: f32,
+    /// The speed limit, m/s (`None` where there is none).
+    pub speed_limit: Option<f32>,
+    /// The road.
+    pub layout: Layout,
+    /// Every track read, by id.
+    pub tracks: Vec<Track>,
+    /// Every row left out, and why (empty under [`LoadPolicy::Strict`]).
+    pub skipped: Vec<RowError>,
+}
+
+impl Recording {
+    /// The track with `id`.
+    #[must_use]
+    pub fn track(&self, id: u32) -> Option<&Track> {
+        self.tracks
+            .binary_search_by_key(&id, |t| t.id)
+            .ok()
+            .and_then(|k| self.tracks.get(k))
+    }
+
+    /// Every track present at `frame`, with its state then.
+    pub fn at_frame(&self, frame: u32) -> impl Iterator<Item = (&Track, &TrackState)> {
+        self.tracks
+            .iter()
+            .filter_map(move |t| t.at(frame).map(|s| (t, s)))
+    }
+}
+
+/// How a load treats a broken row.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize)]
+pub enum LoadPolicy {
+    /// The first broken row fails the load.
+    Strict,
+    /// A broken row is left out and kept in [`Recording::skipped`].
+    #[default]
+    SkipBrokenRows,
+}
+
+/// A row that could not be read.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct RowError {
+    /// The file.
+    pub file: PathBuf,
+    /// Its line (1 is the header).
+    pub line: u64,
+    /// The column at fault, when one is.
+    pub column: Option<&'static str>,
+    /// What is wrong.
+    pub why: String,
+}
+
+impl fmt::Display for RowError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}:{}: ", self.file.display(), self.line)?;
+        if let Some(c) = self.column {
+            write!(f, "column {c}: ")?;
+        }
+        f.write_str(&self.why)
+    }
+}
+
+impl RowError {
+    /// The error as one about the recording's meta data, which a load
+    /// cannot go on without.
+    #[must_use]
+    pub fn into_meta(self) -> DatasetError {
+        let why = match self.column {
+            Some(c) => format!("line {}: column {c}: {}", self.line, self.why),
+            None => format!("line {}: {}", self.line, self.why),
+        };
+        DatasetError::Meta {
+            file: self.file,
+            why,
+        }
+    }
+}
+
+/// Why a recording could not be loaded.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum DatasetError {
+    /// A file could not be opened or read.
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The system's reason.
+        why: String,
+    },
+    /// A file lacks a column the loader needs.
+    MissingColumn {
+        /// The file.
+        file: PathBuf,
+        /// The column.
+        column: &'static str,
+    },
+    /// A broken row under [`LoadPolicy::Strict`].
+    Row(RowError),
+    /// The recording's meta data cannot be used.
+    Meta {
+        /// The file.
+        file: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+impl fmt::Display for DatasetError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            DatasetError::Io { path, why } => write!(f, "{}: {why}", path.display()),
+            DatasetError::MissingColumn { file, column } => {
+                write!(f, "{}: no column {column:?}", file.display())
+            }
+            DatasetError::Row(e) => write!(f, "{e}"),
+            DatasetError::Meta { file, why } => write!(f, "{}: {why}", file.display()),
+        }
+    }
+}
+
+impl std::error::Error for DatasetError {}
+
+/// Loads recording `id` of `kind` from the folder `dir`.
+///
+/// # Errors
+/// A missing file or column, unusable meta data, or (under
+/// [`LoadPolicy::Strict`]) a broken row.
+pub fn load(
+    kind: DatasetKind,
+    dir: &Path,
+    id: u32,
+    policy: LoadPolicy,
+) -> Result<Recording, DatasetError> {
+    match kind {
+        DatasetKind::HighD => highd::load(dir, id, policy),
+        DatasetKind::RounD => round::load(dir, id, policy),
+    }
+}
+
+/// The path of file `NN_<suffix>.csv` of recording `id`.
+fn recording_file(dir: &Path, id: u32, suffix: &str) -> PathBuf {
+    dir.join(format!("{id:02}_{suffix}.csv"))
+}
+
+/// What a track's meta row gives.
+struct TrackMeta {
+    class: VehicleClass,
+    length: f32,
+    width: f32,
+    driving_direction: Option<u8>,
+}
+
+/// The broken rows of one load, under its policy.
+struct Skipped {
+    policy: LoadPolicy,
+    rows: Vec<RowError>,
+}
+
+impl Skipped {
+    fn new(policy: LoadPolicy) -> Self {
+        Skipped {
+            policy,
+            rows: Vec::new(),
+        }
+    }
+
+    /// Keeps `error` (or fails the load under the strict policy).
+    fn keep(&mut self, error: RowError) -> Result<(), DatasetError> {
+        match self.policy {
+            LoadPolicy::Strict => Err(DatasetError::Row(error)),
+            LoadPolicy::SkipBrokenRows => {
+                self.rows.push(error);
+                Ok(())
+            }
+        }
+    }
+}
+
+/// The tracks from their states (`(track id, line, state)` in file order)
+/// and meta rows: states sorted by frame, a repeated frame or a track
+/// without a meta row kept as broken.
+fn assemble_tracks(
+    file: &Path,
+    states: Vec<(u32, u64, TrackState)>,
+    meta: &BTreeMap<u32, TrackMeta>,
+    skipped: &mut Skipped,
+) -> Result<Vec<Track>, DatasetError> {
+    let mut by_id: BTreeMap<u32, Vec<(u64, TrackState)>> = BTreeMap::new();
+    for (id, line, state) in states {
+        by_id.entry(id).or_default().push((line, state));
+    }
+    let mut tracks = Vec::with_capacity(by_id.len());
+    for (id, mut rows) in by_id {
+        let Some(m) = meta.get(&id) else {
+            for (line, _) in &rows {
+                skipped.keep(RowError {
+                    file: file.to_owned(),
+                    line: *line,
+                    column: None,
+                    why: format!("track {id} has no row in the tracks meta file"),
+                })?;
+            }
+            continue;
+        };
+        rows.sort_by_key(|(line, s)| (s.frame, *line));
+        let mut kept: Vec<TrackState> = Vec::with_capacity(rows.len());
+        for (line, state) in rows {
+            if kept.last().is_some_and(|last| last.frame == state.frame) {
+                skipped.keep(RowError {
+                    file: file.to_owned(),
+                    line,
+                    column: Some("frame"),
+                    why: format!("frame {} of track {id} repeats", state.frame),
+                })?;
+                continue;
+            }
+            kept.push(state);
+        }
+        tracks.push(Track {
+            id,
+            class: m.class,
+            length: m.length,
+            width: m.width,
+            driving_direction: m.driving_direction,
+            states: kept,
+        });
+    }
+    Ok(tracks)
+}
