@@ -393,7 +393,28 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// [`World::step`] is this with its action at frame 0 only.
     pub fn step_commanded(
         &mut self,
+        command: impl FnMut(u16) -> Option<Action>,
+    ) -> Result<StepOutcome, SimError> {
+        self.step_frames(command, |_, _| {})
+    }
+
+    /// [`World::step`] that shows `after_frame` every vehicle after each
+    /// frame (with the frame's index, 0 first), so that what the world does
+    /// not hold can be checked against it frame by frame (log replay checks
+    /// the ego against the logged vehicles so). The step is the same, bit
+    /// for bit.
+    pub fn step_watched(
+        &mut self,
+        action: Action,
+        after_frame: impl FnMut(u16, &[Vehicle]),
+    ) -> Result<StepOutcome, SimError> {
+        self.step_frames(|frame| (frame == 0).then_some(action), after_frame)
+    }
+
+    fn step_frames(
+        &mut self,
         mut command: impl FnMut(u16) -> Option<Action>,
+        mut after_frame: impl FnMut(u16, &[Vehicle]),
     ) -> Result<StepOutcome, SimError> {
         let ego = self.ego_index().ok_or(SimError::NoEgo)?;
         self.time += 1.0 / f32::from(self.config.policy_frequency);
@@ -419,6 +440,7 @@ impl<const N: usize, const L: usize> World<N, L> {
             }
             let more = read && frame + 1 < frames;
             self.frame_with(Some(ego), meta, &mut occupancy, more);
+            after_frame(frame, &self.vehicles);
         }
         let outcome = reward::evaluate(self, action);
         if let Rules::Intersection(r) = self.rules {
@@ -837,6 +859,38 @@ mod tests {
         let (s, l) = (stepped.ego().unwrap(), late.ego().unwrap());
         assert_eq!(s.target_speed, l.target_speed);
         assert_ne!(s.position, l.position);
+    }
+
+    #[test]
+    fn a_watched_step_is_the_same_step_and_shows_every_frame() {
+        let cfg = HighwayConfig {
+            vehicles_count: 20,
+            ..HighwayConfig::default()
+        };
+        let start: World = spawn_highway(&cfg, SimConfig::default(), &mut rng(5)).unwrap();
+        let (mut plain, mut watched) = (start.clone(), start);
+        let mut seen: heapless::Vec<(u16, f32), 16> = heapless::Vec::new();
+        let ego = watched.ego_index().unwrap();
+        for k in 0..4 {
+            let act = Action::ALL[k % 5];
+            seen.clear();
+            let a = plain.step(act).unwrap();
+            let b = watched
+                .step_watched(act, |f, vehicles| {
+                    let _ = seen.push((f, vehicles.get(ego).unwrap().position.x));
+                })
+                .unwrap();
+            assert_eq!(a, b);
+            assert_eq!(plain, watched);
+            // Frames 0..15 in order, the last one where the step ends.
+            let frames: heapless::Vec<u16, 16> = seen.iter().map(|(f, _)| *f).collect();
+            assert_eq!(
+                frames.as_slice(),
+                &(0..15).collect::<heapless::Vec<u16, 16>>()[..]
+            );
+            assert!(seen.windows(2).all(|w| w[0].1 < w[1].1), "{seen:?}");
+            assert_eq!(seen.last().unwrap().1, watched.ego().unwrap().position.x);
+        }
     }
 
     #[test]
