@@ -14,5 +14,6 @@ pub mod dataset;
 pub mod episode;
 pub mod llm;
 pub mod prompt;
+pub mod replay;
 pub mod serve;
 pub mod synthetic;

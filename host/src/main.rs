@@ -3,6 +3,9 @@
 //! - `ctrail run`: the closed loop of C-TRAIL on the compact simulator,
 //!   offline by default (the synthetic LLM); a per-step table, and a JSON
 //!   log and two figures in the output folder.
+//! - `ctrail replay`: the closed loop on a highD recording: C-TRAIL drives
+//!   logged cars while the others move as logged, scored against the
+//!   logged human trajectories.
 //! - `ctrail serve`: the planner as a process, answering a co-located
 //!   controller's observations with plans over iceoryx2 shared memory.
 //! - `ctrail sim`: the compact simulator under a fixed policy, with a
@@ -29,6 +32,9 @@ enum Command {
     /// Run the closed loop (observe, recall, plan, act, update) with an LLM;
     /// with no flags: offline, highway, seed 0, 10 steps.
     Run(cli::run::RunArgs),
+    /// Drive logged cars of a highD recording with C-TRAIL while the others
+    /// move as logged; score against the human drivers (ADE, FDE, SR).
+    Replay(cli::replay::ReplayArgs),
     /// Serve plans to a co-located controller over iceoryx2 shared memory
     /// (ctrail/observation in, ctrail/plan out) until SIGINT or SIGTERM.
     Serve(cli::serve::ServeArgs),
@@ -46,6 +52,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => cli::run::run(&args),
+        Command::Replay(args) => cli::replay::run(&args),
         Command::Serve(args) => cli::serve::run(&args),
         Command::Sim(args) => cli::sim::run(&args),
         Command::Conform { paths } => {

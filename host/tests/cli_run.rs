@@ -1,4 +1,4 @@
-//! `ctrail run` and `ctrail sim` as a user runs them.
+//! `ctrail run`, `ctrail replay` and `ctrail sim` as a user runs them.
 
 // Helpers outside `#[test]` functions fail the test the same way.
 #![allow(clippy::unwrap_used, clippy::indexing_slicing, clippy::panic)]
@@ -297,4 +297,134 @@ fn sim_runs_every_scenario_and_policy() {
             assert_svg(&tmp.0.join("scene.svg"), "<polygon");
         }
     }
+}
+
+/// The sample highD recording's folder.
+fn highd_sample() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/datasets/highd")
+}
+
+#[test]
+fn replay_with_no_flags_scores_the_sample_recording_and_writes_tables_and_figures() {
+    let tmp = TempDir::new("replay");
+    let out_dir = tmp.0.join("out");
+    let out = ctrail()
+        .args(["replay", "--segments", "3", "--steps", "4"])
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    // A row per segment: its number, the track, the start frame, steps.
+    let table = rows(&stdout);
+    assert_eq!(table.len(), 3, "{stdout}");
+    for line in ["ADE ", "FDE ", "SR ", "ended "] {
+        assert!(
+            stdout.lines().any(|l| l.starts_with(line)),
+            "{line}: {stdout}"
+        );
+    }
+    let log: Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("replay.json")).unwrap())
+            .unwrap();
+    assert_eq!(log["dataset"], "HighD");
+    let segments = log["segments"].as_array().unwrap();
+    assert_eq!(segments.len(), 3);
+    assert_eq!(log["summary"]["segments"], 3);
+    for (seg, row) in segments.iter().zip(&table) {
+        assert_eq!(seg["config"]["ego"].to_string(), row[1]);
+        let steps = seg["steps"].as_array().unwrap();
+        assert!(!steps.is_empty() && steps.len() <= 4);
+        for step in steps {
+            assert!(step["prompt"].as_str().unwrap().contains("Ego"));
+            assert!(step["logged"].is_array() && step["ego"].is_array());
+        }
+        let ego = seg["config"]["ego"].as_u64().unwrap();
+        assert_svg(&out_dir.join(format!("segment-{ego}.svg")), "<polyline");
+    }
+    let md = std::fs::read_to_string(out_dir.join("summary.md")).unwrap();
+    assert_eq!(
+        md.lines()
+            .filter(|l| l.starts_with("| ") && !l.starts_with("| segment"))
+            .count(),
+        3,
+        "{md}"
+    );
+    let csv = std::fs::read_to_string(out_dir.join("summary.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+}
+
+#[test]
+fn replay_of_one_track_prints_its_steps_and_broken_rows_are_reported_or_refused() {
+    let tmp = TempDir::new("replay-broken");
+    let data = tmp.0.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    for name in ["01_tracks.csv", "01_tracksMeta.csv", "01_recordingMeta.csv"] {
+        std::fs::copy(highd_sample().join(name), data.join(name)).unwrap();
+    }
+    // Line 3 (track 1, frame 1): its y is no number.
+    let tracks = data.join("01_tracks.csv");
+    let text_in = std::fs::read_to_string(&tracks).unwrap();
+    let mut lines: Vec<String> = text_in.lines().map(str::to_owned).collect();
+    let mut fields: Vec<String> = lines[2].split(',').map(str::to_owned).collect();
+    fields[3] = "?".to_owned();
+    lines[2] = fields.join(",");
+    std::fs::write(&tracks, lines.join("\n") + "\n").unwrap();
+
+    let out_dir = tmp.0.join("out");
+    let out = ctrail()
+        .args(["replay", "--ego", "2", "--steps", "3", "--data"])
+        .arg(&data)
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("1 broken rows left out, the first:")
+            && stdout.contains("01_tracks.csv:3: column y"),
+        "{stdout}"
+    );
+    let table = rows(&stdout);
+    assert_eq!(table.len(), 3, "{stdout}");
+    for (k, row) in table.iter().enumerate() {
+        assert_eq!(row[0], k.to_string());
+        assert!(Action::from_name(row[2]).is_some(), "{stdout}");
+    }
+    let log: Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("replay.json")).unwrap())
+            .unwrap();
+    assert_eq!(log["skipped_rows"][0]["line"], 3);
+    assert_eq!(log["skipped_rows"][0]["column"], "y");
+
+    let strict = ctrail()
+        .args(["replay", "--ego", "2", "--steps", "3", "--strict", "--data"])
+        .arg(&data)
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let (_, stderr) = text(&strict);
+    assert!(!strict.status.success());
+    assert!(stderr.contains("01_tracks.csv:3: column y"), "{stderr}");
+
+    let round = ctrail()
+        .args(["replay", "--dataset", "round", "--ego", "0"])
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let (_, stderr) = text(&round);
+    assert!(!round.status.success());
+    assert!(stderr.contains("no lane layout"), "{stderr}");
+    let missing = ctrail()
+        .args(["replay", "--ego", "4242"])
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert!(!missing.status.success());
+    assert!(text(&missing).1.contains("no track 4242"));
 }

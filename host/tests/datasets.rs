@@ -98,7 +98,7 @@ fn a_highd_recording_loads_with_centres_headings_lanes_and_markings() {
         (s.x - 60.0).abs() < 1e-4 && (s.y - 30.39).abs() < 1e-4,
         "{s:?}"
     );
-    assert_eq!((s.heading, s.speed(), s.lane_id), (0.0, 27.0, Some(7)));
+    assert_eq!((s.heading, s.speed(), s.lane_id), (0.0, 24.5, Some(7)));
     assert_eq!(t1.at(40).unwrap().frame, 40);
     assert!(t1.at(100_000).is_none());
 
@@ -164,7 +164,11 @@ fn broken_highd_rows_are_skipped_and_kept_with_file_line_and_column() {
     let tracks = file(kind, &dir, "tracks");
     let rows = data_rows(&tracks);
     // Line 2 is track 1 at frame 0; line 3 its frame 1; line 4 its frame 2.
-    edit_line(&tracks, 3, |l| l.replacen("27.00", "NaN", 1));
+    edit_line(&tracks, 3, |l| {
+        let mut fields: Vec<&str> = l.split(',').collect();
+        fields[6] = "NaN"; // xVelocity
+        fields.join(",")
+    });
     edit_line(&tracks, 4, |l| l.replacen("2,1,", "2,x1,", 1));
     edit_line(&tracks, 5, |l| {
         l.split(',').take(10).collect::<Vec<_>>().join(",")

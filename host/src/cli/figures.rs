@@ -1,5 +1,5 @@
-//! The figures of `ctrail run` and `ctrail sim`: top views of the road
-//! with vehicles and their paths, and trust over time.
+//! The figures of `ctrail run`, `ctrail sim` and `ctrail replay`: top
+//! views of the road with vehicles and their paths, and trust over time.
 //!
 //! Top views keep highway-env's orientation: `x` to the right, `y`
 //! downwards (lane 0 on top, "left" is up). A highway is hundreds of metres
@@ -13,7 +13,9 @@ use ctrail_core::planner::TrustReport;
 use ctrail_core::sim::CutIn;
 use ctrail_core::sim::kinematics::{Driver, LENGTH, OBSTACLE_SIZE, WIDTH};
 use ctrail_core::sim::{RoadNetwork, World};
+use ctrail_host::dataset::{Layout, Recording};
 use ctrail_host::episode::EpisodeLog;
+use ctrail_host::replay::{ReplayLog, frames_per_step};
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
@@ -983,4 +985,146 @@ pub fn scene(
     ]);
     legend(&mut svg, 70.0, height - 30.0, inner, &entries);
     svg.finish()
+}
+
+/// `segment-<ego>.svg` of `ctrail replay`: the carriageway's lane markings,
+/// the logged paths of the vehicles the ego met (grey), the ego's logged
+/// path (dashed) and the path C-TRAIL drove (a dot per step, a cross
+/// where it collided), in the dataset's metres.
+#[must_use]
+pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
+    let Some(track) = recording.track(log.config.ego) else {
+        return Svg::new(10.0, 10.0).finish();
+    };
+    let start = track
+        .at(log.config.start_frame)
+        .map(|s| (f64::from(s.x), f64::from(s.y)));
+    let point = |p: [f32; 2]| (f64::from(p[0]), f64::from(p[1]));
+    let driven: Vec<(f64, f64)> = start
+        .into_iter()
+        .chain(log.steps.iter().map(|s| point(s.ego)))
+        .collect();
+    let logged: Vec<(f64, f64)> = start
+        .into_iter()
+        .chain(log.steps.iter().map(|s| point(s.logged)))
+        .collect();
+    let end_frame = log.steps.last().map_or(log.config.start_frame, |s| {
+        s.frame.saturating_add(frames_per_step(recording))
+    });
+    let met: std::collections::BTreeSet<u32> = log
+        .steps
+        .iter()
+        .flat_map(|s| s.observation.neighbours.iter().map(|n| n.id))
+        .collect();
+    let others: Vec<Vec<(f64, f64)>> = met
+        .iter()
+        .filter_map(|id| recording.track(*id))
+        .map(|t| {
+            t.states
+                .iter()
+                .filter(|s| (log.config.start_frame..=end_frame).contains(&s.frame))
+                .map(|s| (f64::from(s.x), f64::from(s.y)))
+                .collect()
+        })
+        .collect();
+    let markings: Vec<f64> = match &recording.layout {
+        Layout::Highway { upper, lower } => {
+            let side = if track.driving_direction == Some(1) {
+                upper
+            } else {
+                lower
+            };
+            side.iter().map(|m| f64::from(*m)).collect()
+        }
+        Layout::Roundabout => Vec::new(),
+    };
+    let bounds = Bounds::of(driven.iter().chain(&logged).copied())
+        .with((
+            driven.first().map_or(0.0, |p| p.0),
+            markings.first().copied().unwrap_or(0.0),
+        ))
+        .with((
+            driven.first().map_or(0.0, |p| p.0),
+            markings.last().copied().unwrap_or(0.0),
+        ))
+        .grow(2.0);
+    let (width, height) = (960.0, 360.0);
+    let frame = top_view(bounds, 70.0, 62.0, width - 100.0, 160.0, 200.0);
+    let mut svg = Svg::new(width, height);
+    let c = &log.config;
+    title(
+        &mut svg,
+        (70.0, 24.0),
+        &format!(
+            "Replay: highD recording {}, track {} from frame {}, LLM {}",
+            log.recording, c.ego, c.start_frame, log.backend
+        ),
+        &format!(
+            "{} steps · ADE {} · FDE {} · {} · {}",
+            log.steps.len(),
+            log.ade.map_or("n/a".to_owned(), |v| format!("{v:.2} m")),
+            log.fde.map_or("n/a".to_owned(), |v| format!("{v:.2} m")),
+            match log.success {
+                Some(true) => "success",
+                _ => "no success",
+            },
+            stretch_note(&frame)
+        ),
+    );
+    frame.clip(&mut svg);
+    for m in &markings {
+        let (x0, _) = frame.px(frame.x.0, *m);
+        let (x1, y) = frame.px(frame.x.1, *m);
+        svg.line(
+            (x0, y),
+            (x1, y),
+            r##"stroke="#999999" stroke-width="1" stroke-dasharray="6 6""##,
+        );
+    }
+    for path in &others {
+        svg.polyline(
+            &to_px(&frame, path),
+            r##"stroke="#bbbbbb" stroke-width="2""##,
+        );
+    }
+    svg.polyline(
+        &to_px(&frame, &logged),
+        &format!(r#"stroke="{OTHER}" stroke-width="2.5" stroke-dasharray="7 5""#),
+    );
+    let driven_px = to_px(&frame, &driven);
+    svg.polyline(&driven_px, &format!(r#"stroke="{EGO}" stroke-width="2.5""#));
+    for p in &driven_px {
+        svg.circle(*p, 3.0, &format!(r#"fill="{EGO}""#));
+    }
+    for (s, p) in log.steps.iter().zip(driven_px.iter().skip(1)) {
+        if s.crashed {
+            let (u, v) = *p;
+            let cross = r##"stroke="#000000" stroke-width="3""##;
+            svg.line((u - 7.0, v - 7.0), (u + 7.0, v + 7.0), cross);
+            svg.line((u - 7.0, v + 7.0), (u + 7.0, v - 7.0), cross);
+        }
+    }
+    svg.end_group();
+    frame.axes(&mut svg, "x (m)", "y (m)");
+    let entries = vec![
+        (
+            Swatch::Line(format!(r#"stroke="{EGO}" stroke-width="2.5""#)),
+            "driven by C-TRAIL (a dot per step, × a collision)".to_owned(),
+        ),
+        (
+            Swatch::Line(format!(
+                r#"stroke="{OTHER}" stroke-width="2.5" stroke-dasharray="7 5""#
+            )),
+            "logged (the human driver)".to_owned(),
+        ),
+        (
+            Swatch::Line(r##"stroke="#bbbbbb" stroke-width="2""##.to_owned()),
+            "logged vehicles it observed".to_owned(),
+        ),
+        (
+            Swatch::Line(r##"stroke="#999999" stroke-dasharray="6 6""##.to_owned()),
+            "lane markings".to_owned(),
+        ),
+    ];
+    finish_with_legend(svg, &frame, width, &entries)
 }

@@ -197,7 +197,8 @@ pub enum Backend {
 }
 
 impl Backend {
-    fn as_dyn(&mut self) -> &mut dyn LlmBackend {
+    /// The back-end to query.
+    pub fn as_dyn(&mut self) -> &mut dyn LlmBackend {
         match self {
             Backend::Plain(b) => b.as_mut(),
             Backend::Cached(b) => b,
