@@ -12,6 +12,7 @@ pub mod behaviour;
 pub mod conform;
 pub mod dataset;
 pub mod episode;
+pub mod eval;
 pub mod llm;
 pub mod prompt;
 pub mod replay;

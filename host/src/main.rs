@@ -6,6 +6,9 @@
 //! - `ctrail replay`: the closed loop on a highD recording: C-TRAIL drives
 //!   logged cars while the others move as logged, scored against the
 //!   logged human trajectories.
+//! - `ctrail eval`: the paper's results and ablation tables re-run over
+//!   scenarios, settings, methods and seeds, as Markdown, CSV, JSON and a
+//!   figure.
 //! - `ctrail serve`: the planner as a process, answering a co-located
 //!   controller's observations with plans over iceoryx2 shared memory.
 //! - `ctrail sim`: the compact simulator under a fixed policy, with a
@@ -35,6 +38,9 @@ enum Command {
     /// Drive logged cars of a highD recording with C-TRAIL while the others
     /// move as logged; score against the human drivers (ADE, FDE, SR).
     Replay(cli::replay::ReplayArgs),
+    /// Re-run the paper's results and ablation tables: ADE, FDE and SR per
+    /// environment and method over seeds (Markdown, CSV, JSON, SVG).
+    Eval(cli::eval::EvalArgs),
     /// Serve plans to a co-located controller over iceoryx2 shared memory
     /// (ctrail/observation in, ctrail/plan out) until SIGINT or SIGTERM.
     Serve(cli::serve::ServeArgs),
@@ -53,6 +59,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(args) => cli::run::run(&args),
         Command::Replay(args) => cli::replay::run(&args),
+        Command::Eval(args) => cli::eval::run(&args),
         Command::Serve(args) => cli::serve::run(&args),
         Command::Sim(args) => cli::sim::run(&args),
         Command::Conform { paths } => {

@@ -1,4 +1,5 @@
-//! `ctrail run`, `ctrail replay` and `ctrail sim` as a user runs them.
+//! `ctrail run`, `ctrail replay`, `ctrail eval` and `ctrail sim` as a user
+//! runs them.
 
 // Helpers outside `#[test]` functions fail the test the same way.
 #![allow(clippy::unwrap_used, clippy::indexing_slicing, clippy::panic)]
@@ -427,4 +428,72 @@ fn replay_of_one_track_prints_its_steps_and_broken_rows_are_reported_or_refused(
         .unwrap();
     assert!(!missing.status.success());
     assert!(text(&missing).1.contains("no track 4242"));
+}
+
+#[test]
+fn eval_writes_the_table_in_the_papers_shape_with_csv_json_and_figure() {
+    let tmp = TempDir::new("eval");
+    let out_dir = tmp.0.join("out");
+    let out = ctrail()
+        .args([
+            "eval",
+            "--scenarios",
+            "highway,merge",
+            "--settings",
+            "seen,unseen",
+            "--methods",
+            "ctrail,without-dirichlet",
+            "--seeds",
+            "2",
+            "--episodes",
+            "1",
+            "--steps",
+            "2",
+            "--jobs",
+            "2",
+        ])
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    // highway/seen, merge/seen, highway/unseen (merge has no unseen
+    // setting), and the sample highD recording.
+    let md = std::fs::read_to_string(out_dir.join("eval.md")).unwrap();
+    for env in [
+        "highway/seen",
+        "merge/seen",
+        "highway/unseen",
+        "highd (synthetic sample)",
+    ] {
+        assert!(md.contains(&format!("| {env} | ADE (m)")), "{env}: {md}");
+    }
+    assert!(!md.contains("merge/unseen"), "{md}");
+    assert!(
+        md.contains("| environment | metric | C-TRAIL | w/o Dirichlet (UCB1 MCTS) |"),
+        "{md}"
+    );
+    assert_eq!(
+        md.lines().filter(|l| l.contains("| SR (%) ↑ |")).count(),
+        4,
+        "{md}"
+    );
+    assert!(stdout.contains("# ctrail eval"), "{stdout}");
+    let csv = std::fs::read_to_string(out_dir.join("eval.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 4 * 2 * 2, "{csv}");
+    let json: Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(json["cells"].as_array().unwrap().len(), 8);
+    assert_eq!(json["seeds"].as_array().unwrap().len(), 16);
+    assert_svg(&out_dir.join("eval.svg"), "<rect");
+
+    let bad = ctrail()
+        .args(["eval", "--no-highd", "--llm", "ftp://x"])
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(text(&bad).1.contains("--llm `ftp://x`"));
 }

@@ -1,5 +1,6 @@
-//! The figures of `ctrail run`, `ctrail sim` and `ctrail replay`: top
-//! views of the road with vehicles and their paths, and trust over time.
+//! The figures of `ctrail run`, `ctrail sim`, `ctrail replay` and
+//! `ctrail eval`: top views of the road with vehicles and their paths,
+//! trust over time, and success rates per method.
 //!
 //! Top views keep highway-env's orientation: `x` to the right, `y`
 //! downwards (lane 0 on top, "left" is up). A highway is hundreds of metres
@@ -15,6 +16,7 @@ use ctrail_core::sim::kinematics::{Driver, LENGTH, OBSTACLE_SIZE, WIDTH};
 use ctrail_core::sim::{RoadNetwork, World};
 use ctrail_host::dataset::{Layout, Recording};
 use ctrail_host::episode::EpisodeLog;
+use ctrail_host::eval::{Evaluation, Method};
 use ctrail_host::replay::{ReplayLog, frames_per_step};
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -1126,5 +1128,95 @@ pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
             "lane markings".to_owned(),
         ),
     ];
+    finish_with_legend(svg, &frame, width, &entries)
+}
+
+/// Colours of the methods' bars, in [`Method::ALL`] order.
+const METHOD_COLOURS: [&str; 4] = ["#d62728", "#1f77b4", "#7f7f7f", "#2ca02c"];
+
+/// `eval.svg` of `ctrail eval`: SR per environment, a bar per method with
+/// the 95 % interval over seeds as a whisker.
+#[must_use]
+pub fn eval_sr(eval: &Evaluation) -> String {
+    let g = &eval.grid;
+    let envs = g.environments.len().max(1) as f64;
+    let (width, height) = (960.0, 420.0);
+    let frame = Frame {
+        left: 70.0,
+        top: 62.0,
+        width: width - 100.0,
+        height: 240.0,
+        x: (0.0, envs),
+        y: (0.0, 100.0),
+        y_down: false,
+        integer_x: true,
+    };
+    let mut svg = Svg::new(width, height);
+    title(
+        &mut svg,
+        (70.0, 24.0),
+        &format!("Success rate per environment, LLM {}", eval.backend),
+        &format!(
+            "{} seeds × {} episodes, {} steps, K = {}; bars: mean over seeds, whiskers: 95 % interval",
+            g.seeds, g.episodes, g.base.steps, g.base.core.search.simulations
+        ),
+    );
+    frame.grid(&mut svg);
+    let n = g.methods.len().max(1) as f64;
+    let slot = 0.8 / n;
+    for (e, env) in g.environments.iter().enumerate() {
+        for (k, method) in g.methods.iter().enumerate() {
+            let Some(sr) = eval.cell(*env, *method).and_then(|c| c.sr) else {
+                continue;
+            };
+            let colour = Method::ALL
+                .iter()
+                .position(|m| m == method)
+                .and_then(|i| METHOD_COLOURS.get(i))
+                .copied()
+                .unwrap_or("#333333");
+            let x0 = e as f64 + 0.1 + k as f64 * slot;
+            let (u0, v0) = frame.px(x0, f64::from(sr.mean) * 100.0);
+            let (u1, base) = frame.px(x0 + slot * 0.9, 0.0);
+            svg.rect(u0, v0, u1 - u0, base - v0, &format!(r#"fill="{colour}""#));
+            let mid = (u0 + u1) / 2.0;
+            let (_, lo) = frame.px(0.0, f64::from(sr.mean - sr.half_width).max(0.0) * 100.0);
+            let (_, hi) = frame.px(0.0, f64::from(sr.mean + sr.half_width).min(1.0) * 100.0);
+            let whisker = r##"stroke="#111111" stroke-width="1.2""##;
+            svg.line((mid, lo), (mid, hi), whisker);
+            svg.line((mid - 3.0, lo), (mid + 3.0, lo), whisker);
+            svg.line((mid - 3.0, hi), (mid + 3.0, hi), whisker);
+        }
+        let (u, _) = frame.px(e as f64 + 0.5, 0.0);
+        svg.text(
+            (u, frame.top + frame.height + 17.0),
+            11.0,
+            "middle",
+            &env.name(),
+            r##"fill="#333333""##,
+        );
+    }
+    // The y axis only: the environments are named under their groups.
+    let y_only = Frame {
+        x: (0.0, envs),
+        ..frame
+    };
+    y_only.axes(&mut svg, "", "SR (%)");
+    let entries: Vec<(Swatch, String)> = g
+        .methods
+        .iter()
+        .map(|m| {
+            let colour = Method::ALL
+                .iter()
+                .position(|x| x == m)
+                .and_then(|i| METHOD_COLOURS.get(i))
+                .copied()
+                .unwrap_or("#333333");
+            (
+                Swatch::Box(format!(r#"fill="{colour}""#)),
+                m.title().to_owned(),
+            )
+        })
+        .collect();
     finish_with_legend(svg, &frame, width, &entries)
 }

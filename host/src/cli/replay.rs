@@ -246,7 +246,7 @@ fn summary_csv(logs: &[ReplayLog]) -> String {
 /// The sample recordings' folder: `fixtures/datasets/<dataset>` under the
 /// working folder when there is one (a checkout), else in the checkout
 /// this binary was built from.
-fn sample_folder(kind: DatasetKind) -> PathBuf {
+pub fn sample_folder(kind: DatasetKind) -> PathBuf {
     let here = Path::new("fixtures/datasets").join(kind.name());
     if here.is_dir() {
         return here;
