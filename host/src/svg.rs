@@ -222,6 +222,20 @@ impl Frame {
 
     /// The frame's border, ticks with labels, and axis titles.
     pub fn axes(&self, svg: &mut Svg, x_title: &str, y_title: &str) {
+        self.y_axis(svg, y_title);
+        let (l, t, w, h) = (self.left, self.top, self.width, self.height);
+        let label = r##"fill="#333333""##;
+        for x in self.x_ticks() {
+            let (u, _) = self.px(x, self.y.0);
+            svg.line((u, t + h), (u, t + h + 5.0), r##"stroke="#444444" stroke-width="1""##);
+            svg.text((u, t + h + 17.0), 11.0, "middle", &tick_label(x), label);
+        }
+        svg.text((l + w / 2.0, t + h + 33.0), 12.0, "middle", x_title, label);
+    }
+
+    /// The frame's border, the `y` ticks with labels and the `y` title (for
+    /// a chart whose `x` is categories labelled by the caller).
+    pub fn y_axis(&self, svg: &mut Svg, y_title: &str) {
         let (l, t, w, h) = (self.left, self.top, self.width, self.height);
         svg.rect(
             l,
@@ -230,19 +244,12 @@ impl Frame {
             h,
             r##"fill="none" stroke="#444444" stroke-width="1""##,
         );
-        let tick = r##"stroke="#444444" stroke-width="1""##;
         let label = r##"fill="#333333""##;
-        for x in self.x_ticks() {
-            let (u, _) = self.px(x, self.y.0);
-            svg.line((u, t + h), (u, t + h + 5.0), tick);
-            svg.text((u, t + h + 17.0), 11.0, "middle", &tick_label(x), label);
-        }
         for y in self.y_ticks() {
             let (_, v) = self.px(self.x.0, y);
-            svg.line((l - 5.0, v), (l, v), tick);
+            svg.line((l - 5.0, v), (l, v), r##"stroke="#444444" stroke-width="1""##);
             svg.text((l - 8.0, v + 4.0), 11.0, "end", &tick_label(y), label);
         }
-        svg.text((l + w / 2.0, t + h + 33.0), 12.0, "middle", x_title, label);
         let (cx, cy) = (l - 44.0, t + h / 2.0);
         svg.text(
             (cx, cy),

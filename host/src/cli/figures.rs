@@ -1196,12 +1196,8 @@ pub fn eval_sr(eval: &Evaluation) -> String {
             r##"fill="#333333""##,
         );
     }
-    // The y axis only: the environments are named under their groups.
-    let y_only = Frame {
-        x: (0.0, envs),
-        ..frame
-    };
-    y_only.axes(&mut svg, "", "SR (%)");
+    // The environments are named under their groups.
+    frame.y_axis(&mut svg, "SR (%)");
     let entries: Vec<(Swatch, String)> = g
         .methods
         .iter()
