@@ -227,7 +227,11 @@ impl Frame {
         let label = r##"fill="#333333""##;
         for x in self.x_ticks() {
             let (u, _) = self.px(x, self.y.0);
-            svg.line((u, t + h), (u, t + h + 5.0), r##"stroke="#444444" stroke-width="1""##);
+            svg.line(
+                (u, t + h),
+                (u, t + h + 5.0),
+                r##"stroke="#444444" stroke-width="1""##,
+            );
             svg.text((u, t + h + 17.0), 11.0, "middle", &tick_label(x), label);
         }
         svg.text((l + w / 2.0, t + h + 33.0), 12.0, "middle", x_title, label);
@@ -247,7 +251,11 @@ impl Frame {
         let label = r##"fill="#333333""##;
         for y in self.y_ticks() {
             let (_, v) = self.px(self.x.0, y);
-            svg.line((l - 5.0, v), (l, v), r##"stroke="#444444" stroke-width="1""##);
+            svg.line(
+                (l - 5.0, v),
+                (l, v),
+                r##"stroke="#444444" stroke-width="1""##,
+            );
             svg.text((l - 8.0, v + 4.0), 11.0, "end", &tick_label(y), label);
         }
         let (cx, cy) = (l - 44.0, t + h / 2.0);

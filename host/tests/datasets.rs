@@ -274,3 +274,18 @@ fn missing_files_columns_and_bad_meta_are_typed_errors() {
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn a_byte_order_mark_and_windows_line_ends_read_the_same() {
+    let kind = DatasetKind::HighD;
+    let dir = copy(kind, "crlf");
+    for suffix in ["tracks", "tracksMeta", "recordingMeta"] {
+        let path = file(kind, &dir, suffix);
+        let text = fs::read_to_string(&path).unwrap();
+        fs::write(&path, format!("\u{feff}{}", text.replace('\n', "\r\n"))).unwrap();
+    }
+    let plain = load(kind, &samples(kind), LoadPolicy::Strict).unwrap();
+    let edited = load(kind, &dir, LoadPolicy::Strict).unwrap();
+    assert_eq!(plain.tracks, edited.tracks);
+    assert_eq!(plain.layout, edited.layout);
+}
