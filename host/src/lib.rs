@@ -9,6 +9,7 @@
 #![deny(missing_docs)]
 
 pub mod behaviour;
+pub mod bridge;
 pub mod conform;
 pub mod dataset;
 pub mod episode;

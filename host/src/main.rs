@@ -11,6 +11,8 @@
 //!   figure.
 //! - `ctrail serve`: the planner as a process, answering a co-located
 //!   controller's observations with plans over iceoryx2 shared memory.
+//! - `ctrail bridge`: the planner on standard input and output, a JSON
+//!   line per observation and per plan (the highway-env driver uses it).
 //! - `ctrail sim`: the compact simulator under a fixed policy, with a
 //!   per-step table and a figure of the scene.
 //! - `ctrail conform`: the conformance fixtures against the core.
@@ -44,6 +46,10 @@ enum Command {
     /// Serve plans to a co-located controller over iceoryx2 shared memory
     /// (ctrail/observation in, ctrail/plan out) until SIGINT or SIGTERM.
     Serve(cli::serve::ServeArgs),
+    /// Answer JSON observations on standard input with JSON plans on
+    /// standard output, a line each (for drivers such as the highway-env
+    /// bridge, adapters/highway_env).
+    Bridge(cli::bridge::BridgeArgs),
     /// Step the compact simulator under a fixed policy and draw the scene.
     Sim(cli::sim::SimArgs),
     /// Run conformance fixtures (files or folders) against the core.
@@ -62,6 +68,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => cli::eval::run(&args),
         Command::Serve(args) => cli::serve::run(&args),
         Command::Sim(args) => cli::sim::run(&args),
+        Command::Bridge(args) => cli::bridge::run(&args),
         Command::Conform { paths } => {
             let report = ctrail_host::conform::run_paths(&paths);
             println!("{report}");

@@ -238,8 +238,12 @@ pub fn serve(
 }
 
 /// `update` with the reward that led to `observation` (when this planner
-/// planned the step before), then one cycle of recall and plan.
-fn answer(
+/// planned the step before), then one cycle of recall and plan. Every
+/// transport of the planner answers an observation with this.
+///
+/// # Errors
+/// When the planner refuses the observation.
+pub fn answer(
     config: &EpisodeConfig,
     planner: &mut Planner<EpisodeWorld>,
     backend: &mut dyn LlmBackend,

@@ -1,10 +1,12 @@
 //! The user-facing commands of `ctrail`: `run` (the closed loop with an
 //! LLM), `replay` (the closed loop on a highD recording), `eval` (the
-//! paper's tables re-run), `serve` (the
+//! paper's tables re-run), `bridge` (the planner on standard input and
+//! output), `serve` (the
 //! planner as a process) and `sim` (the compact simulator on its own),
 //! with what they share: argument types, errors, the configuration file
 //! and the figures.
 
+pub mod bridge;
 pub mod config;
 pub mod eval;
 pub mod figures;
