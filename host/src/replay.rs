@@ -226,6 +226,17 @@ impl HighwayFrame {
         if self.direction == 1 { -1.0 } else { 1.0 }
     }
 
+    /// The lateral offsets of lane `k`'s two markings.
+    fn markings_of(&self, k: usize) -> (f32, f32) {
+        let lo = self.offsets.get(k).copied().unwrap_or(0.0);
+        let hi = self
+            .offsets
+            .get(k + 1)
+            .copied()
+            .unwrap_or(lo + SIM_LANE_WIDTH);
+        (lo, hi)
+    }
+
     /// The lane `k` whose markings bound lateral offset `d` (clamped to the
     /// road's lanes) and those markings.
     fn lane_of_offset(&self, d: f32) -> (usize, f32, f32) {
@@ -236,12 +247,7 @@ impl HighwayFrame {
             .position(|w| matches!(w, [_, hi] if d < *hi))
             .unwrap_or(last)
             .min(last);
-        let lo = self.offsets.get(k).copied().unwrap_or(0.0);
-        let hi = self
-            .offsets
-            .get(k + 1)
-            .copied()
-            .unwrap_or(lo + SIM_LANE_WIDTH);
+        let (lo, hi) = self.markings_of(k);
         (k, lo, hi)
     }
 
@@ -266,12 +272,7 @@ impl HighwayFrame {
         } else {
             0
         };
-        let lo = self.offsets.get(k).copied().unwrap_or(0.0);
-        let hi = self
-            .offsets
-            .get(k + 1)
-            .copied()
-            .unwrap_or(lo + SIM_LANE_WIDTH);
+        let (lo, hi) = self.markings_of(k);
         let d = lo + (hi - lo) * ((lateral + SIM_LANE_WIDTH / 2.0) / SIM_LANE_WIDTH - k as f32);
         (self.origin + self.sign() * s, self.left + self.sign() * d)
     }

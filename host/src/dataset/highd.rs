@@ -16,7 +16,8 @@
 use super::table::Table;
 use super::{
     DatasetError, DatasetKind, Layout, LoadPolicy, Recording, Skipped, TrackMeta, TrackState,
-    VehicleClass, assemble_tracks, recording_file,
+    VehicleClass, assemble_tracks, read_track_states, read_tracks_meta, recording_basics,
+    recording_file,
 };
 use std::collections::BTreeMap;
 use std::f32::consts::PI;
@@ -57,12 +58,7 @@ fn recording_meta(path: &Path) -> Result<(f32, u32, Option<f32>, Layout), Datase
     ];
     let [rate, location, limit, upper, lower] = columns;
     let row = t.first_row()?;
-    let frame_rate = row.number(rate).map_err(super::RowError::into_meta)?;
-    if frame_rate <= 0.0 {
-        return Err(row.error(Some(rate), "must be positive").into_meta());
-    }
-    let location = row.index(location).map_err(super::RowError::into_meta)?;
-    let limit = row.number(limit).map_err(super::RowError::into_meta)?;
+    let (frame_rate, location, speed_limit) = recording_basics(&row, [rate, location, limit])?;
     let markings = |column| -> Result<Vec<f32>, DatasetError> {
         let text = row.text(column);
         let values: Result<Vec<f32>, _> = text
@@ -94,7 +90,6 @@ fn recording_meta(path: &Path) -> Result<(f32, u32, Option<f32>, Layout), Datase
         upper: markings(upper)?,
         lower: markings(lower)?,
     };
-    let speed_limit = (limit > 0.0).then_some(limit);
     Ok((frame_rate, location, speed_limit, layout))
 }
 
@@ -110,41 +105,24 @@ fn tracks_meta(
         t.column("class")?,
         t.column("drivingDirection")?,
     ];
-    let mut meta = BTreeMap::new();
-    for row in t.rows() {
-        let parsed = row.and_then(|row| {
-            let key = row.index(id)?;
-            let length = row.number(width)?;
-            let breadth = row.number(height)?;
-            let dir = row.integer(direction)?;
-            let dir = u8::try_from(dir)
-                .ok()
-                .filter(|d| *d == 1 || *d == 2)
-                .ok_or_else(|| row.error(Some(direction), format!("{dir} is neither 1 nor 2")))?;
-            if length <= 0.0 || breadth <= 0.0 {
-                return Err(row.error(Some(width), "a size must be positive"));
-            }
-            if meta.contains_key(&key) {
-                return Err(row.error(Some(id), format!("track {key} repeats")));
-            }
-            Ok((
-                key,
-                TrackMeta {
-                    class: VehicleClass::from_label(row.text(class)),
-                    length,
-                    width: breadth,
-                    driving_direction: Some(dir),
-                },
-            ))
-        });
-        match parsed {
-            Ok((key, m)) => {
-                meta.insert(key, m);
-            }
-            Err(e) => skipped.keep(e)?,
+    read_tracks_meta(&mut t, id, skipped, |row| {
+        let length = row.number(width)?;
+        let breadth = row.number(height)?;
+        let dir = row.integer(direction)?;
+        let dir = u8::try_from(dir)
+            .ok()
+            .filter(|d| *d == 1 || *d == 2)
+            .ok_or_else(|| row.error(Some(direction), format!("{dir} is neither 1 nor 2")))?;
+        if length <= 0.0 || breadth <= 0.0 {
+            return Err(row.error(Some(width), "a size must be positive"));
         }
-    }
-    Ok(meta)
+        Ok(TrackMeta {
+            class: VehicleClass::from_label(row.text(class)),
+            length,
+            width: breadth,
+            driving_direction: Some(dir),
+        })
+    })
 }
 
 fn track_states(
@@ -168,41 +146,33 @@ fn track_states(
         t.column("yAcceleration")?,
         t.column("laneId")?,
     ];
-    let mut states = Vec::new();
-    for row in t.rows() {
-        let parsed = row.and_then(|row| {
-            let key = row.index(id)?;
-            let (vx, vy) = (row.number(vx)?, row.number(vy)?);
-            let lane_id = row.integer(lane)?;
-            let lane_id = i32::try_from(lane_id)
-                .map_err(|_| row.error(Some(lane), format!("{lane_id} is out of range")))?;
-            let towards_minus_x = meta
-                .get(&key)
-                .is_some_and(|m| m.driving_direction == Some(1));
-            let heading = if vx.hypot(vy) >= 0.1 {
-                vy.atan2(vx)
-            } else if towards_minus_x {
-                PI
-            } else {
-                0.0
-            };
-            let state = TrackState {
-                frame: row.index(frame)?,
-                x: row.number(x)? + row.number(width)? / 2.0,
-                y: row.number(y)? + row.number(height)? / 2.0,
-                heading,
-                vx,
-                vy,
-                ax: row.number(ax)?,
-                ay: row.number(ay)?,
-                lane_id: Some(lane_id),
-            };
-            Ok((key, row.line(), state))
-        });
-        match parsed {
-            Ok(s) => states.push(s),
-            Err(e) => skipped.keep(e)?,
-        }
-    }
-    Ok(states)
+    read_track_states(&mut t, skipped, |row| {
+        let key = row.index(id)?;
+        let (vx, vy) = (row.number(vx)?, row.number(vy)?);
+        let lane_id = row.integer(lane)?;
+        let lane_id = i32::try_from(lane_id)
+            .map_err(|_| row.error(Some(lane), format!("{lane_id} is out of range")))?;
+        let towards_minus_x = meta
+            .get(&key)
+            .is_some_and(|m| m.driving_direction == Some(1));
+        let heading = if vx.hypot(vy) >= 0.1 {
+            vy.atan2(vx)
+        } else if towards_minus_x {
+            PI
+        } else {
+            0.0
+        };
+        let state = TrackState {
+            frame: row.index(frame)?,
+            x: row.number(x)? + row.number(width)? / 2.0,
+            y: row.number(y)? + row.number(height)? / 2.0,
+            heading,
+            vx,
+            vy,
+            ax: row.number(ax)?,
+            ay: row.number(ay)?,
+            lane_id: Some(lane_id),
+        };
+        Ok((key, state))
+    })
 }

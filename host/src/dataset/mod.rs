@@ -446,3 +446,63 @@ fn assemble_tracks(
     }
     Ok(tracks)
 }
+
+/// Every row of a tracks meta file read with `parse` into the meta data of
+/// the track its `id` column names; a broken row, or one whose track
+/// already has a row, is kept as broken.
+fn read_tracks_meta(
+    t: &mut table::Table,
+    id: table::Column,
+    skipped: &mut Skipped,
+    parse: impl Fn(&table::Row<'_>) -> Result<TrackMeta, RowError>,
+) -> Result<BTreeMap<u32, TrackMeta>, DatasetError> {
+    let mut meta = BTreeMap::new();
+    for row in t.rows() {
+        let parsed = row.and_then(|row| {
+            let key = row.index(id)?;
+            if meta.contains_key(&key) {
+                return Err(row.error(Some(id), format!("track {key} repeats")));
+            }
+            Ok((key, parse(&row)?))
+        });
+        match parsed {
+            Ok((key, m)) => {
+                meta.insert(key, m);
+            }
+            Err(e) => skipped.keep(e)?,
+        }
+    }
+    Ok(meta)
+}
+
+/// Every row of a tracks file read with `parse` into its track's id and
+/// state, with the row's line; a broken row is kept as broken.
+fn read_track_states(
+    t: &mut table::Table,
+    skipped: &mut Skipped,
+    parse: impl Fn(&table::Row<'_>) -> Result<(u32, TrackState), RowError>,
+) -> Result<Vec<(u32, u64, TrackState)>, DatasetError> {
+    let mut states = Vec::new();
+    for row in t.rows() {
+        match row.and_then(|row| parse(&row).map(|(id, s)| (id, row.line(), s))) {
+            Ok(s) => states.push(s),
+            Err(e) => skipped.keep(e)?,
+        }
+    }
+    Ok(states)
+}
+
+/// What every recording meta row gives: the frame rate (positive), the
+/// location and the speed limit (none where it is not positive).
+fn recording_basics(
+    row: &table::Row<'_>,
+    [rate, location, limit]: [table::Column; 3],
+) -> Result<(f32, u32, Option<f32>), DatasetError> {
+    let frame_rate = row.number(rate).map_err(RowError::into_meta)?;
+    if frame_rate <= 0.0 {
+        return Err(row.error(Some(rate), "must be positive").into_meta());
+    }
+    let location = row.index(location).map_err(RowError::into_meta)?;
+    let limit = row.number(limit).map_err(RowError::into_meta)?;
+    Ok((frame_rate, location, (limit > 0.0).then_some(limit)))
+}

@@ -13,7 +13,8 @@
 use super::table::Table;
 use super::{
     DatasetError, DatasetKind, Layout, LoadPolicy, Recording, Skipped, TrackMeta, TrackState,
-    VehicleClass, assemble_tracks, recording_file,
+    VehicleClass, assemble_tracks, read_track_states, read_tracks_meta, recording_basics,
+    recording_file,
 };
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -50,13 +51,7 @@ fn recording_meta(path: &Path) -> Result<(f32, u32, Option<f32>), DatasetError> 
         t.column("speedLimit")?,
     ];
     let row = t.first_row()?;
-    let frame_rate = row.number(rate).map_err(super::RowError::into_meta)?;
-    if frame_rate <= 0.0 {
-        return Err(row.error(Some(rate), "must be positive").into_meta());
-    }
-    let location = row.index(location).map_err(super::RowError::into_meta)?;
-    let limit = row.number(limit).map_err(super::RowError::into_meta)?;
-    Ok((frame_rate, location, (limit > 0.0).then_some(limit)))
+    recording_basics(&row, [rate, location, limit])
 }
 
 fn tracks_meta(
@@ -70,37 +65,20 @@ fn tracks_meta(
         t.column("length")?,
         t.column("class")?,
     ];
-    let mut meta = BTreeMap::new();
-    for row in t.rows() {
-        let parsed = row.and_then(|row| {
-            let key = row.index(id)?;
-            let class = VehicleClass::from_label(row.text(class));
-            let (width, length) = (row.number(width)?, row.number(length)?);
-            // Pedestrians and bicycles carry no size in rounD.
-            if class.is_motor_vehicle() && (length <= 0.0 || width <= 0.0) {
-                return Err(row.error(None, "a vehicle's size must be positive"));
-            }
-            if meta.contains_key(&key) {
-                return Err(row.error(Some(id), format!("track {key} repeats")));
-            }
-            Ok((
-                key,
-                TrackMeta {
-                    class,
-                    length,
-                    width,
-                    driving_direction: None,
-                },
-            ))
-        });
-        match parsed {
-            Ok((key, m)) => {
-                meta.insert(key, m);
-            }
-            Err(e) => skipped.keep(e)?,
+    read_tracks_meta(&mut t, id, skipped, |row| {
+        let class = VehicleClass::from_label(row.text(class));
+        let (width, length) = (row.number(width)?, row.number(length)?);
+        // Pedestrians and bicycles carry no size in rounD.
+        if class.is_motor_vehicle() && (length <= 0.0 || width <= 0.0) {
+            return Err(row.error(None, "a vehicle's size must be positive"));
         }
-    }
-    Ok(meta)
+        Ok(TrackMeta {
+            class,
+            length,
+            width,
+            driving_direction: None,
+        })
+    })
 }
 
 fn track_states(
@@ -121,26 +99,18 @@ fn track_states(
         t.column("xAcceleration")?,
         t.column("yAcceleration")?,
     ];
-    let mut states = Vec::new();
-    for row in t.rows() {
-        let parsed = row.and_then(|row| {
-            let state = TrackState {
-                frame: row.index(frame)?,
-                x: row.number(x)?,
-                y: row.number(y)?,
-                heading: row.number(heading)?.to_radians(),
-                vx: row.number(vx)?,
-                vy: row.number(vy)?,
-                ax: row.number(ax)?,
-                ay: row.number(ay)?,
-                lane_id: None,
-            };
-            Ok((row.index(id)?, row.line(), state))
-        });
-        match parsed {
-            Ok(s) => states.push(s),
-            Err(e) => skipped.keep(e)?,
-        }
-    }
-    Ok(states)
+    read_track_states(&mut t, skipped, |row| {
+        let state = TrackState {
+            frame: row.index(frame)?,
+            x: row.number(x)?,
+            y: row.number(y)?,
+            heading: row.number(heading)?.to_radians(),
+            vx: row.number(vx)?,
+            vy: row.number(vy)?,
+            ax: row.number(ax)?,
+            ay: row.number(ay)?,
+            lane_id: None,
+        };
+        Ok((row.index(id)?, state))
+    })
 }
