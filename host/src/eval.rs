@@ -4,7 +4,9 @@
 //! replay, with the synthetic LLM or any other back-end.
 //!
 //! A [`Grid`] names the environments (scenario × the paper's seen and
-//! unseen settings, and highD replay), the methods (C-TRAIL and its three
+//! unseen settings on the compact simulator and, through
+//! `adapters/highway_env/drive.py`, in the real highway-env; and highD
+//! replay), the methods (C-TRAIL and its three
 //! ablations; "without Dirichlet policy" is plain UCB1 MCTS, the paper's
 //! MCTS baseline) and the seeds. Each seed runs `episodes` episodes per
 //! environment and method: episode `e` of seed `s` has scene seed
@@ -138,19 +140,125 @@ pub enum Environment {
     /// A scenario of the compact simulator in a traffic setting; the
     /// reference is the simulator's IDM/MOBIL driver (SPEC §9).
     Simulated(Scenario, Setting),
+    /// The same in the real Python highway-env, driven through
+    /// `ctrail bridge` by `adapters/highway_env/drive.py`; the reference is
+    /// highway-env's `IDMVehicle` from the same seed.
+    HighwayEnv(Scenario, Setting),
     /// Log replay on a highD recording; the reference is the logged
     /// human driver.
     HighD,
 }
 
 impl Environment {
-    /// `highway/seen`, …, `highd`.
+    /// `highway/seen`, `highway-env:highway/seen`, …, `highd`.
     #[must_use]
     pub fn name(self) -> String {
         match self {
             Environment::Simulated(s, setting) => format!("{}/{}", s.name(), setting.name()),
+            Environment::HighwayEnv(s, setting) => {
+                format!("highway-env:{}/{}", s.name(), setting.name())
+            }
             Environment::HighD => "highd".to_owned(),
         }
+    }
+}
+
+/// How to run an episode in the real highway-env: `python` runs `script`
+/// (`adapters/highway_env/drive.py`), which starts `ctrail` as its bridge
+/// with `bridge_flags` (the planner's flags: LLM, samples, configuration
+/// file) and the method's ablation flag, and writes its `drive.json` under
+/// `work`.
+#[derive(Clone, Debug, Serialize)]
+pub struct HighwayEnvRunner {
+    /// The Python interpreter.
+    pub python: std::path::PathBuf,
+    /// `drive.py`.
+    pub script: std::path::PathBuf,
+    /// The `ctrail` binary the bridge runs.
+    pub ctrail: std::path::PathBuf,
+    /// Flags for `ctrail bridge` besides the seed and the ablation.
+    pub bridge_flags: Vec<String>,
+    /// A folder for the episodes' logs.
+    pub work: std::path::PathBuf,
+}
+
+impl HighwayEnvRunner {
+    /// One episode: its score, read from `drive.json`.
+    fn episode(
+        &self,
+        scenario: Scenario,
+        setting: Setting,
+        method: Method,
+        scene: u64,
+        steps: u32,
+    ) -> Result<EpisodeScore, String> {
+        let out = self.work.join(format!(
+            "{}-{}-{}-{scene}",
+            scenario.name(),
+            setting.name(),
+            method.name()
+        ));
+        let mut command = std::process::Command::new(&self.python);
+        command
+            .arg(&self.script)
+            .args(["--scenario", scenario.name(), "--setting", setting.name()])
+            .args(["--seed", &scene.to_string(), "--steps", &steps.to_string()])
+            .arg("--ctrail")
+            .arg(&self.ctrail)
+            .arg("--out")
+            .arg(&out)
+            .arg("--")
+            .args(&self.bridge_flags);
+        let flag = match method {
+            Method::CTrail => None,
+            Method::WithoutTrust => Some("--without-trust"),
+            Method::WithoutDirichlet => Some("--without-dirichlet"),
+            Method::WithoutAdaptiveUpdate => Some("--without-adaptive-update"),
+        };
+        command.args(flag);
+        let result = command
+            .output()
+            .map_err(|e| format!("{}: {e}", self.python.display()))?;
+        if !result.status.success() {
+            return Err(format!(
+                "drive.py failed ({}): {}",
+                result.status,
+                String::from_utf8_lossy(&result.stderr).trim()
+            ));
+        }
+        let path = out.join("drive.json");
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let log: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        let number = |key: &str| {
+            log.get(key)
+                .and_then(serde_json::Value::as_f64)
+                .map(|v| v as f32)
+        };
+        let steps = log
+            .get("steps")
+            .and_then(serde_json::Value::as_array)
+            .ok_or_else(|| format!("{}: no steps", path.display()))?;
+        Ok(EpisodeScore {
+            scene,
+            ade: number("ade"),
+            fde: number("fde"),
+            success: log.get("success").and_then(serde_json::Value::as_bool),
+            crashed: log
+                .get("crashed")
+                .and_then(serde_json::Value::as_bool)
+                .unwrap_or(false),
+            steps: steps.len(),
+            degraded: steps
+                .iter()
+                .filter(|s| {
+                    s.pointer("/answer/ok/degraded")
+                        .is_some_and(|d| !d.is_null())
+                        || s.pointer("/answer/error").is_some()
+                })
+                .count(),
+        })
     }
 }
 
@@ -168,6 +276,8 @@ pub struct Grid {
     /// The planner, its LLM sampling and the episodes' length (scenario,
     /// scene, seed and ablation are the grid's).
     pub base: EpisodeConfig,
+    /// How to run the highway-env environments (needed when there are any).
+    pub highway_env: Option<HighwayEnvRunner>,
 }
 
 impl Grid {
@@ -334,6 +444,10 @@ pub enum EvalError {
     Replay(Method, u32, ReplayError),
     /// highD is in the grid but no recording was given.
     NoRecording,
+    /// highway-env is in the grid but no runner was given.
+    NoHighwayEnv,
+    /// A highway-env episode failed.
+    HighwayEnv(Environment, Method, u64, String),
     /// The LLM back-end could not be made.
     Backend(String),
 }
@@ -346,6 +460,12 @@ impl fmt::Display for EvalError {
             }
             EvalError::Replay(m, ego, e) => write!(f, "highd {} track {ego}: {e}", m.name()),
             EvalError::NoRecording => f.write_str("highd is in the grid but no recording is"),
+            EvalError::NoHighwayEnv => {
+                f.write_str("highway-env is in the grid but no way to run it is")
+            }
+            EvalError::HighwayEnv(env, m, seed, why) => {
+                write!(f, "{} {} seed {seed}: {why}", env.name(), m.name())
+            }
             EvalError::Backend(e) => write!(f, "LLM back-end: {e}"),
         }
     }
@@ -376,6 +496,16 @@ fn run_cell(
                 let log = run_episode(&config, llm.as_mut(), |_| {})
                     .map_err(|err| EvalError::Episode(environment, method, scene, err))?;
                 episodes.push(EpisodeScore::of_episode(scene, &log));
+            }
+        }
+        Environment::HighwayEnv(scenario, setting) => {
+            let runner = grid.highway_env.as_ref().ok_or(EvalError::NoHighwayEnv)?;
+            for e in 0..grid.episodes {
+                let scene = Grid::scene_seed(seed, e);
+                let score = runner
+                    .episode(scenario, setting, method, scene, grid.base.steps)
+                    .map_err(|why| EvalError::HighwayEnv(environment, method, scene, why))?;
+                episodes.push(score);
             }
         }
         Environment::HighD => {

@@ -497,3 +497,52 @@ fn eval_writes_the_table_in_the_papers_shape_with_csv_json_and_figure() {
     assert!(!bad.status.success());
     assert!(text(&bad).1.contains("--llm `ftp://x`"));
 }
+
+#[test]
+fn the_ablation_flags_switch_what_they_name() {
+    let tmp = TempDir::new("ablation");
+    // Each step's search rule and C_t.
+    let plans = |flag: Option<&str>| -> Vec<(String, f64)> {
+        let out_dir = tmp.0.join(flag.unwrap_or("none"));
+        let mut command = ctrail();
+        command
+            .args(["run", "--steps", "2"])
+            .args(flag)
+            .arg("--out")
+            .arg(&out_dir);
+        let out = command.output().unwrap();
+        assert!(out.status.success(), "{:?}", text(&out));
+        let log = run_json(&out_dir);
+        let ablation = &log["config"]["ablation"];
+        assert_eq!(
+            ablation["without_dirichlet"],
+            flag == Some("--without-dirichlet")
+        );
+        assert_eq!(ablation["without_trust"], flag == Some("--without-trust"));
+        assert_eq!(
+            ablation["without_adaptive_update"],
+            flag == Some("--without-adaptive-update")
+        );
+        log["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| {
+                (
+                    s["plan"]["rule"].as_str().unwrap().to_owned(),
+                    s["plan"]["c_t"].as_f64().unwrap(),
+                )
+            })
+            .collect()
+    };
+    let plain = plans(None);
+    assert!(
+        plain.iter().all(|(r, c)| r == "TrustPuct" && *c < 1.0),
+        "{plain:?}"
+    );
+    let ucb1 = plans(Some("--without-dirichlet"));
+    assert!(ucb1.iter().all(|(r, _)| r == "Ucb1"), "{ucb1:?}");
+    let trusting = plans(Some("--without-trust"));
+    assert!(trusting.iter().all(|(_, c)| *c == 1.0), "{trusting:?}");
+    assert_eq!(plans(Some("--without-adaptive-update")).len(), 2);
+}

@@ -35,6 +35,7 @@ fn grid(environments: Vec<Environment>) -> Grid {
         seeds: 3,
         episodes: 2,
         base,
+        highway_env: None,
     }
 }
 

@@ -114,3 +114,55 @@ fn a_dead_llm_degrades_every_step_and_the_episode_still_runs() {
         assert!(Action::from_name(ok["action"].as_str().unwrap()).is_some());
     }
 }
+
+#[test]
+fn ctrail_eval_runs_its_methods_in_the_real_highway_env_too() {
+    if !highway_env_installed() {
+        return;
+    }
+    let out = std::env::temp_dir().join(format!("ctrail-hwe-eval-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let result = Command::new(env!("CARGO_BIN_EXE_ctrail"))
+        .args([
+            "eval",
+            "--highway-env",
+            "--scenarios",
+            "highway",
+            "--settings",
+            "seen",
+            "--methods",
+            "ctrail,without-dirichlet",
+            "--seeds",
+            "1",
+            "--episodes",
+            "1",
+            "--steps",
+            "2",
+            "--no-highd",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    assert!(
+        result.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    assert!(
+        stdout.contains("| highway-env:highway/seen | ADE (m)"),
+        "{stdout}"
+    );
+    // Each method reached the bridge: C-TRAIL searched with its prior, the
+    // ablation with UCB1, in highway-env itself.
+    for (method, rule) in [("ctrail", "TrustPuct"), ("without-dirichlet", "Ucb1")] {
+        let path = out.join(format!("highway-env/highway-seen-{method}-0/drive.json"));
+        let log: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        for s in log["steps"].as_array().unwrap() {
+            assert_eq!(s["answer"]["ok"]["cycle"]["plan"]["rule"], rule, "{method}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -7,12 +7,14 @@
 use super::figures;
 use super::replay::{DatasetArg, sample_folder};
 use super::run::{Backend, PlannerArgs, backend, planner_config};
-use super::{CliError, ScenarioArg, io_error};
+use super::{CliError, ScenarioArg, io_error, repository_file};
 use clap::{Args, ValueEnum};
 use ctrail_core::observation::Scenario;
 use ctrail_host::dataset::{self, DatasetKind, LoadPolicy};
 use ctrail_host::episode::EpisodeConfig;
-use ctrail_host::eval::{Environment, Evaluation, Grid, Method, Setting, evaluate};
+use ctrail_host::eval::{
+    Environment, Evaluation, Grid, HighwayEnvRunner, Method, Setting, evaluate,
+};
 use ctrail_host::llm::LlmBackend;
 use ctrail_host::replay::Estimate;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -84,6 +86,13 @@ pub struct EvalArgs {
     /// Leave highD replay out.
     #[arg(long, conflicts_with = "highd")]
     pub no_highd: bool,
+    /// Also run the scenarios in the real Python highway-env, through
+    /// adapters/highway_env/drive.py (needs `pip install highway-env==1.12.2`).
+    #[arg(long)]
+    pub highway_env: bool,
+    /// The Python interpreter for --highway-env [default: python3].
+    #[arg(long, default_value = "python3")]
+    pub python: PathBuf,
     /// Worker threads [default: the machine's cores].
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -234,6 +243,34 @@ fn csv(eval: &Evaluation) -> String {
     out
 }
 
+/// The planner flags `ctrail bridge` gets for a highway-env episode: the
+/// ones given to `ctrail eval`, except the seed (each episode has its own)
+/// and the ablations (each method sets its own).
+fn bridge_flags(p: &PlannerArgs) -> Vec<String> {
+    let mut flags = Vec::new();
+    let mut push = |name: &str, value: Option<String>| {
+        if let Some(v) = value {
+            flags.push(name.to_owned());
+            flags.push(v);
+        }
+    };
+    push("--llm", p.llm.clone());
+    push("--model", p.model.clone());
+    push("--samples", p.samples.map(|v| v.to_string()));
+    push(
+        "--config",
+        p.config.as_ref().map(|c| c.display().to_string()),
+    );
+    push("--cache", p.cache.as_ref().map(|c| c.display().to_string()));
+    push(
+        "--deadline",
+        p.deadline.map(|d| d.as_secs_f64().to_string()),
+    );
+    push("--max-tokens", p.max_tokens.map(|v| v.to_string()));
+    push("--temperature", p.temperature.map(|v| v.to_string()));
+    flags
+}
+
 /// Runs `ctrail eval`.
 ///
 /// # Errors
@@ -248,6 +285,15 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
         for scenario in scenarios(args) {
             if setting.applies_to(scenario) {
                 environments.push(Environment::Simulated(scenario, setting));
+            }
+        }
+    }
+    if args.highway_env {
+        for setting in settings(args) {
+            for scenario in scenarios(args) {
+                if setting.applies_to(scenario) {
+                    environments.push(Environment::HighwayEnv(scenario, setting));
+                }
             }
         }
     }
@@ -280,12 +326,29 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
     } else {
         args.methods.iter().map(|&m| m.into()).collect()
     };
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out/eval"));
+    let highway_env = if args.highway_env {
+        Some(HighwayEnvRunner {
+            python: args.python.clone(),
+            script: repository_file("adapters/highway_env/drive.py"),
+            ctrail: std::env::current_exe()
+                .map_err(|e| CliError(format!("the ctrail binary's path: {e}")))?,
+            bridge_flags: bridge_flags(&args.planner),
+            work: out.join("highway-env"),
+        })
+    } else {
+        None
+    };
     let grid = Grid {
         environments,
         methods,
         seeds: args.seeds,
         episodes: args.episodes,
         base,
+        highway_env,
     };
 
     // One back-end per episode, seeded by it (the synthetic LLM; an HTTP

@@ -114,6 +114,19 @@ pub fn with_aggressive(
     }
 }
 
+/// A file or folder of the checkout: under the working folder when it is
+/// there (a checkout), else in the checkout this binary was built from.
+#[must_use]
+pub fn repository_file(relative: &str) -> std::path::PathBuf {
+    let here = std::path::PathBuf::from(relative);
+    if here.exists() {
+        return here;
+    }
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(relative)
+}
+
 /// An I/O error with the path it concerns.
 pub fn io_error(path: &std::path::Path, e: &std::io::Error) -> CliError {
     CliError(format!("{}: {e}", path.display()))

@@ -6,7 +6,7 @@
 
 use super::figures;
 use super::run::{PlannerArgs, backend, planner_config};
-use super::{CliError, io_error};
+use super::{CliError, io_error, repository_file};
 use clap::{Args, ValueEnum};
 use ctrail_host::dataset::{self, DatasetKind, LoadPolicy, Recording, RowError};
 use ctrail_host::replay::{
@@ -243,17 +243,9 @@ fn summary_csv(logs: &[ReplayLog]) -> String {
     csv
 }
 
-/// The sample recordings' folder: `fixtures/datasets/<dataset>` under the
-/// working folder when there is one (a checkout), else in the checkout
-/// this binary was built from.
+/// The sample recordings' folder, `fixtures/datasets/<dataset>`.
 pub fn sample_folder(kind: DatasetKind) -> PathBuf {
-    let here = Path::new("fixtures/datasets").join(kind.name());
-    if here.is_dir() {
-        return here;
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../fixtures/datasets")
-        .join(kind.name())
+    repository_file(&format!("fixtures/datasets/{}", kind.name()))
 }
 
 /// Runs `ctrail replay`.

@@ -80,6 +80,17 @@ pub struct PlannerArgs {
     /// LLM sampling temperature [default: 0.7].
     #[arg(long)]
     pub temperature: Option<f32>,
+    /// Ablation: trust fixed at 1 (also `without_trust` in the file).
+    #[arg(long)]
+    pub without_trust: bool,
+    /// Ablation: UCB1 instead of the Dirichlet prior, i.e. plain MCTS
+    /// (also `without_dirichlet` in the file).
+    #[arg(long)]
+    pub without_dirichlet: bool,
+    /// Ablation: fresh trust only, no EMA (also `without_adaptive_update`
+    /// in the file).
+    #[arg(long)]
+    pub without_adaptive_update: bool,
 }
 
 impl PlannerArgs {
@@ -159,9 +170,9 @@ pub fn planner_config(args: &PlannerArgs, file: &FileConfig) -> EpisodeConfig {
             .unwrap_or(defaults.max_tokens),
         core,
         ablation: Ablation {
-            without_trust: e.without_trust,
-            without_dirichlet: e.without_dirichlet,
-            without_adaptive_update: e.without_adaptive_update,
+            without_trust: args.without_trust || e.without_trust,
+            without_dirichlet: args.without_dirichlet || e.without_dirichlet,
+            without_adaptive_update: args.without_adaptive_update || e.without_adaptive_update,
         },
         ..defaults
     }
