@@ -166,3 +166,27 @@ fn ctrail_eval_runs_its_methods_in_the_real_highway_env_too() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_bridge_that_cannot_start_or_stops_answering_is_a_clear_failure() {
+    if !highway_env_installed() {
+        return;
+    }
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../adapters/highway_env/drive.py");
+    let out = std::env::temp_dir().join(format!("ctrail-hwe-dead-{}", std::process::id()));
+    for (ctrail, code, says) in [
+        ("/nonexistent/ctrail", 2, "cannot start"),
+        ("/bin/true", 1, "stopped"),
+    ] {
+        let result = Command::new("python3")
+            .arg(&script)
+            .args(["--ctrail", ctrail, "--steps", "2", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&result.stderr);
+        assert_eq!(result.status.code(), Some(code), "{ctrail}: {stderr}");
+        assert!(stderr.contains(says), "{ctrail}: {stderr}");
+        assert!(!out.join("drive.json").exists(), "{ctrail}");
+    }
+}

@@ -243,3 +243,48 @@ fn segments_are_cars_whose_track_covers_the_replay() {
     assert_eq!(two, segments(&r, 10, 2));
     assert!(two.iter().all(|s| all.contains(s)));
 }
+
+/// An LLM whose every answer fails, as a dead server's do.
+struct DeadLlm;
+
+impl ctrail_host::llm::LlmBackend for DeadLlm {
+    fn name(&self) -> String {
+        "dead".to_owned()
+    }
+
+    fn query(&mut self, request: &ctrail_host::llm::LlmRequest<'_>) -> ctrail_host::llm::LlmCycle {
+        let fault = ctrail_host::llm::LlmFault::Connection("refused".to_owned());
+        ctrail_host::llm::LlmCycle {
+            answers: (0..request.samples)
+                .map(|_| {
+                    ctrail_host::llm::LlmAnswer::failed(fault.clone(), std::time::Duration::ZERO, 1)
+                })
+                .collect(),
+            elapsed: std::time::Duration::ZERO,
+            deadline_missed: false,
+            faults: vec![fault],
+        }
+    }
+}
+
+#[test]
+fn a_dead_llm_degrades_every_replay_step_and_the_replay_still_scores() {
+    let r = sample(DatasetKind::HighD);
+    let episode = EpisodeConfig {
+        steps: 4,
+        ..EpisodeConfig::default()
+    };
+    let log = run_replay(&r, &ReplayConfig::new(episode, 8, 25), &mut DeadLlm, |_| {}).unwrap();
+    assert_eq!(log.steps.len(), 4);
+    for s in &log.steps {
+        assert_eq!(
+            s.cycle.plan.degraded.map(|d| d.name()),
+            Some("no_valid_answer"),
+            "{:?}",
+            s.cycle.plan
+        );
+        assert_eq!(s.cycle.trust.c_t, 0.0);
+        assert_eq!(s.cycle.faults.len(), 1);
+    }
+    assert!(log.ade.is_some_and(f32::is_finite));
+}
