@@ -13,6 +13,11 @@ fn ctrail() -> Command {
     Command::new(env!("CARGO_BIN_EXE_ctrail"))
 }
 
+/// `ctrail ARGS --out OUT`, run to its end.
+fn ctrail_into(args: &[&str], out: &Path) -> Output {
+    ctrail().args(args).arg("--out").arg(out).output().unwrap()
+}
+
 /// A fresh folder under the system's temporary folder, removed on drop.
 struct TempDir(PathBuf);
 
@@ -309,12 +314,7 @@ fn highd_sample() -> PathBuf {
 fn replay_with_no_flags_scores_the_sample_recording_and_writes_tables_and_figures() {
     let tmp = TempDir::new("replay");
     let out_dir = tmp.0.join("out");
-    let out = ctrail()
-        .args(["replay", "--segments", "3", "--steps", "4"])
-        .arg("--out")
-        .arg(&out_dir)
-        .output()
-        .unwrap();
+    let out = ctrail_into(&["replay", "--segments", "3", "--steps", "4"], &out_dir);
     let (stdout, stderr) = text(&out);
     assert!(out.status.success(), "{stdout}\n{stderr}");
     // A row per segment: its number, the track, the start frame, steps.
@@ -374,13 +374,11 @@ fn replay_of_one_track_prints_its_steps_and_broken_rows_are_reported_or_refused(
     std::fs::write(&tracks, lines.join("\n") + "\n").unwrap();
 
     let out_dir = tmp.0.join("out");
-    let out = ctrail()
-        .args(["replay", "--ego", "2", "--steps", "3", "--data"])
-        .arg(&data)
-        .arg("--out")
-        .arg(&out_dir)
-        .output()
-        .unwrap();
+    let data = data.to_str().unwrap();
+    let out = ctrail_into(
+        &["replay", "--ego", "2", "--steps", "3", "--data", data],
+        &out_dir,
+    );
     let (stdout, stderr) = text(&out);
     assert!(out.status.success(), "{stdout}\n{stderr}");
     assert!(
@@ -400,32 +398,21 @@ fn replay_of_one_track_prints_its_steps_and_broken_rows_are_reported_or_refused(
     assert_eq!(log["skipped_rows"][0]["line"], 3);
     assert_eq!(log["skipped_rows"][0]["column"], "y");
 
-    let strict = ctrail()
-        .args(["replay", "--ego", "2", "--steps", "3", "--strict", "--data"])
-        .arg(&data)
-        .arg("--out")
-        .arg(&out_dir)
-        .output()
-        .unwrap();
+    let strict = ctrail_into(
+        &[
+            "replay", "--ego", "2", "--steps", "3", "--strict", "--data", data,
+        ],
+        &out_dir,
+    );
     let (_, stderr) = text(&strict);
     assert!(!strict.status.success());
     assert!(stderr.contains("01_tracks.csv:3: column y"), "{stderr}");
 
-    let round = ctrail()
-        .args(["replay", "--dataset", "round", "--ego", "0"])
-        .arg("--out")
-        .arg(&out_dir)
-        .output()
-        .unwrap();
+    let round = ctrail_into(&["replay", "--dataset", "round", "--ego", "0"], &out_dir);
     let (_, stderr) = text(&round);
     assert!(!round.status.success());
     assert!(stderr.contains("no lane layout"), "{stderr}");
-    let missing = ctrail()
-        .args(["replay", "--ego", "4242"])
-        .arg("--out")
-        .arg(&out_dir)
-        .output()
-        .unwrap();
+    let missing = ctrail_into(&["replay", "--ego", "4242"], &out_dir);
     assert!(!missing.status.success());
     assert!(text(&missing).1.contains("no track 4242"));
 }
@@ -434,8 +421,8 @@ fn replay_of_one_track_prints_its_steps_and_broken_rows_are_reported_or_refused(
 fn eval_writes_the_table_in_the_papers_shape_with_csv_json_and_figure() {
     let tmp = TempDir::new("eval");
     let out_dir = tmp.0.join("out");
-    let out = ctrail()
-        .args([
+    let out = ctrail_into(
+        &[
             "eval",
             "--scenarios",
             "highway,merge",
@@ -451,11 +438,9 @@ fn eval_writes_the_table_in_the_papers_shape_with_csv_json_and_figure() {
             "2",
             "--jobs",
             "2",
-        ])
-        .arg("--out")
-        .arg(&out_dir)
-        .output()
-        .unwrap();
+        ],
+        &out_dir,
+    );
     let (stdout, stderr) = text(&out);
     assert!(out.status.success(), "{stdout}\n{stderr}");
     // highway/seen, merge/seen, highway/unseen (merge has no unseen
@@ -488,12 +473,7 @@ fn eval_writes_the_table_in_the_papers_shape_with_csv_json_and_figure() {
     assert_eq!(json["seeds"].as_array().unwrap().len(), 16);
     assert_svg(&out_dir.join("eval.svg"), "<rect");
 
-    let bad = ctrail()
-        .args(["eval", "--no-highd", "--llm", "ftp://x"])
-        .arg("--out")
-        .arg(&out_dir)
-        .output()
-        .unwrap();
+    let bad = ctrail_into(&["eval", "--no-highd", "--llm", "ftp://x"], &out_dir);
     assert!(!bad.status.success());
     assert!(text(&bad).1.contains("--llm `ftp://x`"));
 }
