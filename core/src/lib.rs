@@ -33,4 +33,4 @@ pub mod trust;
 pub mod vocab;
 
 pub use config::Config;
-pub use vocab::{Action, Relation, VehicleId};
+pub use vocab::{Action, ActionSet, Relation, VehicleId};

@@ -451,7 +451,10 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         } else {
             SelectionRule::TrustPuct
         };
-        let prior = self.policy.draw(&mut self.rng, &cfg.policy);
+        let prior = policy::restricted(
+            &self.policy.draw(&mut self.rng, &cfg.policy),
+            current.model.actions(),
+        );
         let guidance = Guidance {
             rule,
             prior,

@@ -3,7 +3,7 @@
 //! cycles, and one draw per cycle gives the search its `π`.
 
 use crate::rng::{uniform_open01, uniform01};
-use crate::{Action, math};
+use crate::{Action, ActionSet, math};
 use core::fmt;
 use rand_core::Rng;
 use serde::{Deserialize, Serialize};
@@ -234,9 +234,48 @@ pub fn sample_dirichlet<R: Rng + ?Sized>(alpha: &ActionValues, rng: &mut R) -> A
     }
 }
 
+/// `prior` on the actions of `allowed` only: the others get 0 and the rest
+/// is scaled to sum to 1 again. The full set, or a set the prior gives no
+/// weight, leaves it as it is.
+#[must_use]
+pub fn restricted(prior: &ActionValues, allowed: ActionSet) -> ActionValues {
+    if allowed == ActionSet::ALL {
+        return *prior;
+    }
+    let mut out = [0.0f32; Action::COUNT];
+    let mut total = 0.0f32;
+    for a in allowed.iter() {
+        if let (Some(o), Some(p)) = (out.get_mut(a.index()), prior.get(a.index())) {
+            *o = *p;
+            total += *p;
+        }
+    }
+    if !(total.is_finite() && total > 0.0) {
+        return *prior;
+    }
+    for o in &mut out {
+        *o /= total;
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_restricted_prior_leaves_out_what_is_not_offered() {
+        let prior = [0.4, 0.1, 0.2, 0.2, 0.1];
+        assert_eq!(restricted(&prior, ActionSet::ALL), prior);
+        let r = restricted(&prior, ActionSet::LONGITUDINAL);
+        assert_eq!((r[0], r[2]), (0.0, 0.0));
+        assert!((r.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        assert!((r[1] - 0.25).abs() < 1e-6 && (r[3] - 0.5).abs() < 1e-6);
+        assert_eq!(
+            restricted(&[0.5, 0.0, 0.5, 0.0, 0.0], ActionSet::LONGITUDINAL),
+            [0.5, 0.0, 0.5, 0.0, 0.0]
+        );
+    }
     use crate::rng::Pcg32;
     use rand_core::SeedableRng;
 

@@ -137,6 +137,60 @@ impl Action {
     }
 }
 
+/// A set of meta-actions: the ones a scenario offers. highway-env's
+/// intersection-v0 offers only `SLOWER`, `IDLE` and `FASTER`
+/// (`DiscreteMetaAction(lateral=False)`); every other scenario all five.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize)]
+pub struct ActionSet(u8);
+
+impl ActionSet {
+    /// All five actions.
+    pub const ALL: ActionSet = ActionSet(0b1_1111);
+    /// `IDLE`, `FASTER` and `SLOWER`: no lane change.
+    pub const LONGITUDINAL: ActionSet = ActionSet(0b1_1010);
+
+    /// The set of `actions`.
+    #[must_use]
+    pub fn of(actions: &[Action]) -> ActionSet {
+        ActionSet(actions.iter().fold(0u8, |m, a| m | (1u8 << a.index())))
+    }
+
+    /// Whether `action` is in the set.
+    #[must_use]
+    pub const fn contains(self, action: Action) -> bool {
+        self.0 & (1u8 << action.index()) != 0
+    }
+
+    /// How many actions it holds.
+    #[must_use]
+    pub const fn len(self) -> usize {
+        self.0.count_ones() as usize
+    }
+
+    /// Whether it holds none.
+    #[must_use]
+    pub const fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    /// Its actions in index order.
+    pub fn iter(self) -> impl Iterator<Item = Action> {
+        Action::ALL.into_iter().filter(move |a| self.contains(*a))
+    }
+
+    /// Its `k`-th action in index order.
+    #[must_use]
+    pub fn nth(self, k: usize) -> Option<Action> {
+        self.iter().nth(k)
+    }
+}
+
+impl Default for ActionSet {
+    fn default() -> Self {
+        ActionSet::ALL
+    }
+}
+
 impl fmt::Display for Action {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
@@ -361,6 +415,29 @@ fn match_spelling(text: &[u8], spelling: &[u8]) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn action_sets() {
+        assert_eq!(ActionSet::ALL.len(), 5);
+        assert_eq!(
+            ActionSet::ALL
+                .iter()
+                .collect::<heapless::Vec<Action, 5>>()
+                .as_slice(),
+            &Action::ALL
+        );
+        let l = ActionSet::LONGITUDINAL;
+        assert_eq!(
+            l,
+            ActionSet::of(&[Action::Idle, Action::Faster, Action::Slower])
+        );
+        assert!(!l.contains(Action::LaneLeft) && !l.contains(Action::LaneRight));
+        assert_eq!(
+            (l.len(), l.nth(0), l.nth(2), l.nth(3)),
+            (3, Some(Action::Idle), Some(Action::Slower), None)
+        );
+        assert!(ActionSet::of(&[]).is_empty());
+    }
 
     #[test]
     fn indices_follow_spec() {

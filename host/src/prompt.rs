@@ -4,6 +4,7 @@
 
 use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_core::relation::{self, RelationConfig};
+use ctrail_core::sim::planning::actions_of;
 use ctrail_core::{Action, Relation};
 use std::fmt::Write;
 
@@ -67,7 +68,13 @@ pub fn commonsense_prompt<const N: usize>(
     out.push_str(INTENTION);
     out.push('\n');
     out.push_str("[AVAILABLE ACTIONS]\nExactly one high-level action must be selected from:\n");
-    let actions: Vec<&str> = PROMPT_ACTIONS.iter().map(|a| a.prompt_name()).collect();
+    // Only those the scenario offers (intersection-v0: no lane change).
+    let offered = actions_of(observation.road.scenario);
+    let actions: Vec<&str> = PROMPT_ACTIONS
+        .iter()
+        .filter(|a| offered.contains(**a))
+        .map(|a| a.prompt_name())
+        .collect();
     out.push_str(&actions.join(" | "));
     out.push_str("\n\n[AVAILABLE RELATIONS]\nEach relation should be selected from:\n");
     let relations: Vec<&str> = Relation::ALL.iter().map(|r| r.name()).collect();

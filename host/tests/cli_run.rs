@@ -526,3 +526,42 @@ fn the_ablation_flags_switch_what_they_name() {
     assert!(trusting.iter().all(|(_, c)| *c == 1.0), "{trusting:?}");
     assert_eq!(plans(Some("--without-adaptive-update")).len(), 2);
 }
+
+#[test]
+fn at_the_intersection_the_planner_neither_offers_nor_plans_a_lane_change() {
+    let tmp = TempDir::new("intersection");
+    let out_dir = tmp.0.join("out");
+    for seed in ["0", "1", "2"] {
+        let out = ctrail_into(
+            &[
+                "run",
+                "--scenario",
+                "intersection",
+                "--steps",
+                "6",
+                "--seed",
+                seed,
+            ],
+            &out_dir,
+        );
+        assert!(out.status.success(), "{:?}", text(&out));
+        let log = run_json(&out_dir);
+        for step in log["steps"].as_array().unwrap() {
+            let action = step["plan"]["action"].as_str().unwrap();
+            assert!(["Idle", "Faster", "Slower"].contains(&action), "{action}");
+            // highway-env's intersection-v0 offers three actions; so does
+            // the prompt, and the prior puts nothing on the others.
+            let prompt = step["prompt"].as_str().unwrap();
+            assert!(prompt.contains("IDLE | Faster | Slower"), "{prompt}");
+            assert!(!prompt.contains("Turn-Left"), "{prompt}");
+            let prior = step["plan"]["prior"].as_array().unwrap();
+            assert_eq!(
+                (prior[0].as_f64(), prior[2].as_f64()),
+                (Some(0.0), Some(0.0))
+            );
+            let root = step["plan"]["root"].as_array().unwrap();
+            assert_eq!(root[0]["visits"], 0);
+            assert_eq!(root[2]["visits"], 0);
+        }
+    }
+}

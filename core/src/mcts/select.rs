@@ -3,7 +3,7 @@
 //! ablation.
 
 use crate::policy::ActionValues;
-use crate::{Action, math};
+use crate::{Action, ActionSet, math};
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
@@ -123,8 +123,25 @@ pub fn puct_scores(
 /// lower index (SPEC §8). NaN scores never win.
 #[must_use]
 pub fn puct_choice(scores: &ActionValues, prior: &ActionValues) -> Action {
-    let mut best = 0usize;
-    for i in 1..Action::COUNT {
+    puct_choice_among(scores, prior, ActionSet::ALL)
+}
+
+/// [`puct_choice`] among the actions of `allowed` only (all of them when it
+/// is empty).
+#[must_use]
+pub fn puct_choice_among(
+    scores: &ActionValues,
+    prior: &ActionValues,
+    allowed: ActionSet,
+) -> Action {
+    let allowed = if allowed.is_empty() {
+        ActionSet::ALL
+    } else {
+        allowed
+    };
+    let mut actions = allowed.iter().map(Action::index);
+    let mut best = actions.next().unwrap_or(0);
+    for i in actions {
         let (s, p) = (
             scores.get(i).copied().unwrap_or(f32::NAN),
             prior.get(i).copied().unwrap_or(0.0),
@@ -144,19 +161,42 @@ pub fn puct_choice(scores: &ActionValues, prior: &ActionValues) -> Action {
 /// first in index order (SPEC §8); ties to the lower index.
 #[must_use]
 pub fn ucb1_choice(stats: &NodeStats, c_uct: f32, q_scale: f32) -> Action {
-    if let Some(i) = stats.n.iter().position(|&n| n == 0) {
-        return Action::from_index(i).unwrap_or(Action::Idle);
+    ucb1_choice_among(stats, c_uct, q_scale, ActionSet::ALL)
+}
+
+/// [`ucb1_choice`] among the actions of `allowed` only (all of them when it
+/// is empty); `N(h)` counts the visits of those actions.
+#[must_use]
+pub fn ucb1_choice_among(
+    stats: &NodeStats,
+    c_uct: f32,
+    q_scale: f32,
+    allowed: ActionSet,
+) -> Action {
+    let allowed = if allowed.is_empty() {
+        ActionSet::ALL
+    } else {
+        allowed
+    };
+    if let Some(a) = allowed
+        .iter()
+        .find(|a| stats.n.get(a.index()).copied().unwrap_or(0) == 0)
+    {
+        return a;
     }
-    let total: u32 = stats.n.iter().sum();
+    let total: u32 = allowed.iter().filter_map(|a| stats.n.get(a.index())).sum();
     let log_total = math::ln(total as f32);
-    let mut best = (0usize, f32::NEG_INFINITY);
-    for (i, (q, n)) in stats.q.iter().zip(&stats.n).enumerate() {
+    let mut best = (allowed.nth(0).unwrap_or(Action::Idle), f32::NEG_INFINITY);
+    for a in allowed.iter() {
+        let (Some(q), Some(n)) = (stats.q.get(a.index()), stats.n.get(a.index())) else {
+            continue;
+        };
         let s = q / q_scale + c_uct * math::sqrt(log_total / *n as f32);
         if s > best.1 {
-            best = (i, s);
+            best = (a, s);
         }
     }
-    Action::from_index(best.0).unwrap_or(Action::Idle)
+    best.0
 }
 
 #[cfg(test)]
@@ -203,6 +243,33 @@ mod tests {
         assert_eq!(
             ucb1_choice(&tried, core::f32::consts::SQRT_2, 1.0),
             Action::Faster
+        );
+    }
+
+    #[test]
+    fn a_restricted_choice_never_leaves_its_set() {
+        let l = ActionSet::LONGITUDINAL;
+        // LANE_LEFT has the best score and the largest prior: not allowed.
+        let scores = [9.0, 1.0, 8.0, 2.0, 0.5];
+        let prior = [0.9, 0.02, 0.05, 0.02, 0.01];
+        assert_eq!(puct_choice_among(&scores, &prior, l), Action::Faster);
+        assert_eq!(puct_choice_among(&[0.0; 5], &prior, l), Action::Idle);
+        // Untried first, among the allowed: LANE_LEFT and LANE_RIGHT are
+        // untried but not offered.
+        let stats = NodeStats {
+            q: [0.0, 1.0, 0.0, 1.0, 1.0],
+            n: [0, 1, 0, 0, 1],
+        };
+        assert_eq!(ucb1_choice_among(&stats, 1.4, 1.0, l), Action::Faster);
+        let tried = NodeStats {
+            q: [50.0, 0.0, 50.0, 0.0, 3.0],
+            n: [1, 3, 1, 3, 3],
+        };
+        assert_eq!(ucb1_choice_among(&tried, 1.4, 1.0, l), Action::Slower);
+        // The full set is the plain rule.
+        assert_eq!(
+            ucb1_choice_among(&tried, 1.4, 1.0, ActionSet::ALL),
+            ucb1_choice(&tried, 1.4, 1.0)
         );
     }
 

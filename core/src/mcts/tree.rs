@@ -12,7 +12,7 @@
 use super::select::{self, FirstPlay, NodeStats, SearchConfig, SelectionRule};
 use crate::policy::ActionValues;
 use crate::relation::Pose;
-use crate::{Action, math};
+use crate::{Action, ActionSet, math};
 use core::fmt;
 use postcard::experimental::max_size::MaxSize;
 use rand_core::Rng;
@@ -33,6 +33,10 @@ pub trait WorldModel: Clone {
     fn step(&mut self, action: Action) -> Transition;
     /// The ego's pose now.
     fn ego_pose(&self) -> Pose;
+    /// The meta-actions the ego has here (the search tries no other).
+    fn actions(&self) -> ActionSet {
+        ActionSet::ALL
+    }
 }
 
 /// The outcome of one policy step of the world model.
@@ -220,6 +224,7 @@ impl<const NODES: usize> Tree<NODES> {
             .map_err(|_| SearchError::NoCapacity)?;
 
         let q_scale = config.q_scale();
+        let allowed = root.actions();
         let mut refused = 0u32;
         let mut path = [PathStep {
             node: 0,
@@ -233,7 +238,7 @@ impl<const NODES: usize> Tree<NODES> {
             let mut discount = 1.0f32;
             let mut leaf_value = 0.0f32;
             while steps < depth && discount >= config.tau {
-                let action = self.select(node, guidance, config, q_scale);
+                let action = self.select(node, guidance, config, q_scale, allowed);
                 let transition = model.step(action);
                 let reward = sanitise(transition.reward);
                 if let Some(slot) = path.get_mut(steps) {
@@ -255,12 +260,12 @@ impl<const NODES: usize> Tree<NODES> {
                 if !self.expand(node, action) {
                     refused = refused.saturating_add(1);
                 }
-                leaf_value = rollout(&mut model, steps, depth, discount, config, rng);
+                leaf_value = rollout(&mut model, steps, depth, discount, config, allowed, rng);
                 break;
             }
             self.backpropagate(path.get(..steps).unwrap_or(&[]), leaf_value, config.gamma);
         }
-        Ok(self.report(root, guidance, config.simulations, refused))
+        Ok(self.report(root, guidance, config.simulations, refused, allowed))
     }
 
     fn select(
@@ -269,6 +274,7 @@ impl<const NODES: usize> Tree<NODES> {
         guidance: &Guidance,
         config: &SearchConfig,
         q_scale: f32,
+        allowed: ActionSet,
     ) -> Action {
         let mut stats = self
             .nodes
@@ -296,9 +302,11 @@ impl<const NODES: usize> Tree<NODES> {
                     config.lambda,
                     q_scale,
                 );
-                select::puct_choice(&scores, &guidance.prior)
+                select::puct_choice_among(&scores, &guidance.prior, allowed)
             }
-            SelectionRule::Ucb1 => select::ucb1_choice(&stats, config.c_uct, q_scale),
+            SelectionRule::Ucb1 => {
+                select::ucb1_choice_among(&stats, config.c_uct, q_scale, allowed)
+            }
         }
     }
 
@@ -340,6 +348,7 @@ impl<const NODES: usize> Tree<NODES> {
         guidance: &Guidance,
         simulations: u32,
         refused: u32,
+        allowed: ActionSet,
     ) -> SearchReport {
         let root_node = self.nodes.first().copied().unwrap_or(Node::EMPTY);
         let stats = root_node.stats();
@@ -352,12 +361,12 @@ impl<const NODES: usize> Tree<NODES> {
             };
         }
         SearchReport {
-            choice: most_visited(&stats),
+            choice: most_visited(&stats, allowed),
             root: root_actions,
             simulations,
             refused_expansions: refused,
             nodes: u32::try_from(self.nodes.len()).unwrap_or(u32::MAX),
-            predicted: self.principal_variation(root),
+            predicted: self.principal_variation(root, allowed),
         }
     }
 
@@ -366,6 +375,7 @@ impl<const NODES: usize> Tree<NODES> {
     fn principal_variation<M: WorldModel>(
         &self,
         root: &M,
+        allowed: ActionSet,
     ) -> heapless::Vec<PredictedStep, PREDICTED_STEPS> {
         let mut predicted = heapless::Vec::new();
         let mut model = root.clone();
@@ -375,7 +385,7 @@ impl<const NODES: usize> Tree<NODES> {
                 .and_then(|i| self.nodes.get(i as usize))
                 .filter(|n| n.visits.iter().any(|&v| v > 0));
             let (action, in_tree) = match here {
-                Some(n) => (most_visited(&n.stats()), true),
+                Some(n) => (most_visited(&n.stats(), allowed), true),
                 None => (Action::Idle, false),
             };
             node = here.and_then(|n| n.child(action));
@@ -393,10 +403,12 @@ impl<const NODES: usize> Tree<NODES> {
     }
 }
 
-/// Most visits, then higher `Q`, then lower index (SPEC §8).
-fn most_visited(stats: &NodeStats) -> Action {
-    let mut best = 0usize;
-    for i in 1..Action::COUNT {
+/// Most visits, then higher `Q`, then lower index (SPEC §8), among the
+/// actions of `allowed`.
+fn most_visited(stats: &NodeStats, allowed: ActionSet) -> Action {
+    let mut actions = allowed.iter().map(Action::index);
+    let mut best = actions.next().unwrap_or(Action::Idle.index());
+    for i in actions {
         let (n, q) = (
             stats.n.get(i).copied().unwrap_or(0),
             stats.q.get(i).copied().unwrap_or(0.0),
@@ -420,20 +432,21 @@ fn sanitise(reward: f32) -> f32 {
     }
 }
 
-/// Uniform random actions from `steps` to the cut-off; the return is
-/// discounted from the leaf (its first reward counts in full).
+/// Uniform random actions of `allowed` from `steps` to the cut-off; the
+/// return is discounted from the leaf (its first reward counts in full).
 fn rollout<M: WorldModel, R: Rng + ?Sized>(
     model: &mut M,
     mut steps: usize,
     depth: usize,
     mut discount: f32,
     config: &SearchConfig,
+    allowed: ActionSet,
     rng: &mut R,
 ) -> f32 {
     let mut value = 0.0f32;
     let mut weight = 1.0f32;
     while steps < depth && discount >= config.tau {
-        let action = uniform_action(rng);
+        let action = uniform_action(rng, allowed);
         let transition = model.step(action);
         value += weight * sanitise(transition.reward);
         if transition.terminal {
@@ -446,10 +459,18 @@ fn rollout<M: WorldModel, R: Rng + ?Sized>(
     value
 }
 
-/// A uniform action, without modulo bias (Lemire's multiply-shift).
-fn uniform_action<R: Rng + ?Sized>(rng: &mut R) -> Action {
-    let index = (u64::from(rng.next_u32()) * Action::COUNT as u64) >> 32;
-    Action::from_index(usize::try_from(index).unwrap_or(0)).unwrap_or(Action::Idle)
+/// A uniform action of `allowed` (all when it is empty), without modulo
+/// bias (Lemire's multiply-shift); one draw from `rng` either way.
+fn uniform_action<R: Rng + ?Sized>(rng: &mut R, allowed: ActionSet) -> Action {
+    let allowed = if allowed.is_empty() {
+        ActionSet::ALL
+    } else {
+        allowed
+    };
+    let index = (u64::from(rng.next_u32()) * allowed.len() as u64) >> 32;
+    allowed
+        .nth(usize::try_from(index).unwrap_or(0))
+        .unwrap_or(Action::Idle)
 }
 
 #[cfg(test)]
@@ -519,6 +540,82 @@ mod tests {
                 heading: 0.0,
             }
         }
+    }
+
+    /// Lane changes stepped by any [`NoLaneChanges`] (selection or rollout).
+    static LATERAL_STEPS: core::sync::atomic::AtomicU32 = core::sync::atomic::AtomicU32::new(0);
+
+    /// [`Line`] where lane changes pay best but are not offered; every one
+    /// stepped is counted in [`LATERAL_STEPS`].
+    #[derive(Clone, Copy)]
+    struct NoLaneChanges {
+        line: Line,
+        lateral: bool,
+    }
+
+    impl WorldModel for NoLaneChanges {
+        fn step(&mut self, action: Action) -> Transition {
+            if matches!(action, Action::LaneLeft | Action::LaneRight) {
+                LATERAL_STEPS.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
+                self.lateral = true;
+                return Transition {
+                    reward: 1.0,
+                    terminal: false,
+                };
+            }
+            let t = self.line.step(action);
+            Transition {
+                reward: if self.lateral { 0.0 } else { t.reward },
+                terminal: t.terminal || self.lateral,
+            }
+        }
+
+        fn ego_pose(&self) -> Pose {
+            self.line.ego_pose()
+        }
+
+        fn actions(&self) -> ActionSet {
+            ActionSet::LONGITUDINAL
+        }
+    }
+
+    #[test]
+    fn the_search_tries_no_action_the_model_does_not_offer() {
+        let root = NoLaneChanges {
+            line: Line {
+                x: 0.0,
+                lane: 1,
+                wall: false,
+            },
+            lateral: false,
+        };
+        let config = SearchConfig {
+            simulations: 200,
+            ..SearchConfig::default()
+        };
+        // A prior that would send PUCT lane-changing, and UCB1's
+        // untried-first, which starts at LANE_LEFT.
+        for rule in [SelectionRule::TrustPuct, SelectionRule::Ucb1] {
+            let mut tree: Tree<256> = Tree::new();
+            let mut rng = Pcg32::seed_from_u64(3);
+            let g = guidance(rule, [0.45, 0.05, 0.4, 0.05, 0.05]);
+            let report = tree.search(&root, &g, &config, &mut rng).unwrap();
+            assert_eq!(report.choice, Action::Faster, "{rule:?}");
+            assert_eq!(report.root[0].visits + report.root[2].visits, 0, "{rule:?}");
+            assert_eq!(
+                report.root.iter().map(|r| r.visits).sum::<u32>(),
+                200,
+                "{rule:?}"
+            );
+            assert!(
+                report
+                    .predicted
+                    .iter()
+                    .all(|p| !matches!(p.action, Action::LaneLeft | Action::LaneRight))
+            );
+        }
+        // Neither selection nor the random rollouts stepped a lane change.
+        assert_eq!(LATERAL_STEPS.load(core::sync::atomic::Ordering::Relaxed), 0);
     }
 
     fn guidance(rule: SelectionRule, prior: ActionValues) -> Guidance {

@@ -19,13 +19,13 @@ use super::scenario::{
 };
 use super::setup::{ROUNDABOUT_DURATION, sim_config};
 use super::{SimError, Vec2, VehicleInit, World};
-use crate::Action;
 use crate::VehicleId;
 use crate::mcts::{Transition, WorldModel};
 use crate::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use crate::planner::PlanningModel;
 use crate::relation::Pose;
 use crate::trust::KinematicState;
+use crate::{Action, ActionSet};
 
 /// An empty world (road, rules, obstacles; no vehicle) of a scenario,
 /// configured as highway-env's environment of that name.
@@ -211,6 +211,16 @@ fn observe_vehicle<const N: usize, const L: usize>(
     }
 }
 
+/// The meta-actions highway-env's environment of `scenario` offers the
+/// ego: intersection-v0 is longitudinal only, the others have all five.
+#[must_use]
+pub const fn actions_of(scenario: Scenario) -> ActionSet {
+    match scenario {
+        Scenario::Intersection => ActionSet::LONGITUDINAL,
+        _ => ActionSet::ALL,
+    }
+}
+
 /// The scenario a world's rules belong to.
 #[must_use]
 pub fn scenario_of(rules: &Rules) -> Scenario {
@@ -277,6 +287,12 @@ fn kinematic<const N: usize, const L: usize>(world: &World<N, L>, v: &Vehicle) -
 }
 
 impl<const N: usize, const L: usize> WorldModel for World<N, L> {
+    /// highway-env's intersection-v0 offers no lane change
+    /// (`DiscreteMetaAction(lateral=False)`); the other scenarios all five.
+    fn actions(&self) -> ActionSet {
+        actions_of(scenario_of(self.rules()))
+    }
+
     /// One policy step; a simulator error ends the simulation with reward 0.
     fn step(&mut self, action: Action) -> Transition {
         match World::step(self, action) {
