@@ -173,6 +173,17 @@ impl ActionSet {
         self.0 == 0
     }
 
+    /// The set, or all actions when it is empty (no choice is never a
+    /// choice the search can make).
+    #[must_use]
+    pub const fn or_all(self) -> ActionSet {
+        if self.is_empty() {
+            ActionSet::ALL
+        } else {
+            self
+        }
+    }
+
     /// Its actions in index order.
     pub fn iter(self) -> impl Iterator<Item = Action> {
         Action::ALL.into_iter().filter(move |a| self.contains(*a))

@@ -134,11 +134,7 @@ pub fn puct_choice_among(
     prior: &ActionValues,
     allowed: ActionSet,
 ) -> Action {
-    let allowed = if allowed.is_empty() {
-        ActionSet::ALL
-    } else {
-        allowed
-    };
+    let allowed = allowed.or_all();
     let mut actions = allowed.iter().map(Action::index);
     let mut best = actions.next().unwrap_or(0);
     for i in actions {
@@ -173,11 +169,7 @@ pub fn ucb1_choice_among(
     q_scale: f32,
     allowed: ActionSet,
 ) -> Action {
-    let allowed = if allowed.is_empty() {
-        ActionSet::ALL
-    } else {
-        allowed
-    };
+    let allowed = allowed.or_all();
     if let Some(a) = allowed
         .iter()
         .find(|a| stats.n.get(a.index()).copied().unwrap_or(0) == 0)

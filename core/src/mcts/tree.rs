@@ -462,11 +462,7 @@ fn rollout<M: WorldModel, R: Rng + ?Sized>(
 /// A uniform action of `allowed` (all when it is empty), without modulo
 /// bias (Lemire's multiply-shift); one draw from `rng` either way.
 fn uniform_action<R: Rng + ?Sized>(rng: &mut R, allowed: ActionSet) -> Action {
-    let allowed = if allowed.is_empty() {
-        ActionSet::ALL
-    } else {
-        allowed
-    };
+    let allowed = allowed.or_all();
     let index = (u64::from(rng.next_u32()) * allowed.len() as u64) >> 32;
     allowed
         .nth(usize::try_from(index).unwrap_or(0))
