@@ -91,6 +91,9 @@ impl WorldModel for Counted {
     fn ego_pose(&self) -> Pose {
         self.0.ego_pose()
     }
+    fn actions(&self) -> ctrail_core::ActionSet {
+        self.0.actions()
+    }
 }
 
 impl PlanningModel for Counted {
