@@ -1,0 +1,128 @@
+/* The C ABI from C: a planner in static storage plans three cycles of a
+ * highway scene with one good reply, one garbage reply and one failed
+ * query, then every refusal the header lists. Exits 0 when every check
+ * holds, else the number of the failed check. Built and run by
+ * .ci/cabi.sh. */
+#include "ctrail.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+static _Alignas(16) unsigned char storage[64 * 1024];
+
+#define CHECK(n, cond)                                           \
+    do {                                                         \
+        if (!(cond)) {                                           \
+            fprintf(stderr, "check %d failed: %s\n", n, #cond); \
+            return n;                                            \
+        }                                                        \
+    } while (0)
+
+static ctrail_vehicle car(uint32_t id, float x, int32_t lane, float speed) {
+    ctrail_vehicle v = {0};
+    v.id = id;
+    v.x = x;
+    v.y = 4.0f * (float)lane;
+    v.speed = speed;
+    v.lane = lane;
+    v.target_lane = lane;
+    v.target_speed = speed;
+    return v;
+}
+
+static void scene(ctrail_observation *o, uint64_t step) {
+    memset(o, 0, sizeof *o);
+    o->sequence = step;
+    o->time = (float)step;
+    o->scenario = CTRAIL_HIGHWAY;
+    o->lanes = 3;
+    o->speed_limit = 30.0f;
+    o->length = 2000.0f;
+    float dx = 25.0f * (float)step;
+    o->ego = car(659, 100.0f + dx, 1, 25.0f);
+    o->neighbour_count = 2;
+    o->neighbours[0] = car(992, 130.0f + dx, 2, 25.0f);
+    o->neighbours[1] = car(712, 160.0f + dx, 1, 22.0f);
+}
+
+int main(void) {
+    size_t size = ctrail_planner_size();
+    CHECK(1, size > 0 && size <= sizeof storage);
+    CHECK(2, ((uintptr_t)storage % ctrail_planner_align()) == 0);
+    CHECK(3, ctrail_planner_init(storage, sizeof storage, 7) == CTRAIL_OK);
+
+    const char *good = "Action: Turn-Left\nRelation: [(659, 992, RightAhead), (659, 712, Ahead)]";
+    const char *garbage = "I cannot help with driving.";
+    ctrail_text replies[3] = {
+        {(const uint8_t *)good, strlen(good)},
+        {(const uint8_t *)garbage, strlen(garbage)},
+        {NULL, 0},
+    };
+    ctrail_observation obs;
+    ctrail_plan plan;
+    for (uint64_t step = 0; step < 3; step++) {
+        scene(&obs, step);
+        float reward = step == 0 ? NAN : 0.8f;
+        int32_t status = ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, reward, false, &plan);
+        CHECK(10, status == CTRAIL_OK);
+        CHECK(11, plan.action <= CTRAIL_SLOWER);
+        CHECK(12, plan.c_t > 0.0f && plan.c_t <= 1.0f);
+        CHECK(13, plan.rule == 0 && plan.degraded == 0);
+        CHECK(14, plan.cycle == step);
+        uint32_t visits = 0;
+        float prior = 0.0f;
+        for (int a = 0; a < 5; a++) {
+            visits += plan.visits[a];
+            prior += plan.prior[a];
+        }
+        CHECK(15, visits == 50);
+        CHECK(16, fabsf(prior - 1.0f) < 1e-4f);
+        CHECK(17, plan.predicted_count >= 1 && plan.predicted_count <= CTRAIL_PREDICTED);
+        CHECK(18, plan.predicted[0].x > obs.ego.x);
+        printf("cycle %llu: action %u, C_t %.3f, visits %u %u %u %u %u\n",
+               (unsigned long long)step, plan.action, plan.c_t, plan.visits[0], plan.visits[1],
+               plan.visits[2], plan.visits[3], plan.visits[4]);
+    }
+
+    /* No valid answer: the plan degrades to UCB1 and still comes. */
+    ctrail_text none[1] = {{NULL, 0}};
+    scene(&obs, 3);
+    CHECK(20, ctrail_plan_step(storage, sizeof storage, &obs, none, 1, 0.8f, false, &plan) == CTRAIL_OK);
+    CHECK(21, plan.rule == 1 && plan.degraded == 1 && plan.c_t == 0.0f);
+    /* The deadline missed: UCB1 too. */
+    scene(&obs, 4);
+    CHECK(22, ctrail_plan_step(storage, sizeof storage, &obs, replies, 1, 0.8f, true, &plan) == CTRAIL_OK);
+    CHECK(23, plan.rule == 1 && plan.degraded == 3);
+
+    /* Refusals. */
+    ctrail_plan untouched;
+    memset(&untouched, 0xAB, sizeof untouched);
+    ctrail_plan probe = untouched;
+    CHECK(30, ctrail_planner_init(NULL, sizeof storage, 1) == CTRAIL_ERR_NULL);
+    CHECK(31, ctrail_planner_init(storage, 16, 1) == CTRAIL_ERR_STORAGE);
+    CHECK(32, ctrail_planner_init(storage + 1, sizeof storage - 1, 1) == CTRAIL_ERR_STORAGE);
+    CHECK(33, ctrail_plan_step(storage, sizeof storage, NULL, replies, 1, NAN, false, &probe) == CTRAIL_ERR_NULL);
+    CHECK(34, ctrail_plan_step(storage, sizeof storage, &obs, NULL, 1, NAN, false, &probe) == CTRAIL_ERR_NULL);
+    CHECK(35, ctrail_plan_step(storage, sizeof storage, &obs, replies, 9, NAN, false, &probe) == CTRAIL_ERR_TOO_MANY_REPLIES);
+    scene(&obs, 5);
+    obs.scenario = 9;
+    CHECK(36, ctrail_plan_step(storage, sizeof storage, &obs, replies, 1, NAN, false, &probe) == CTRAIL_ERR_OBSERVATION);
+    scene(&obs, 5);
+    obs.neighbour_count = 33;
+    CHECK(37, ctrail_plan_step(storage, sizeof storage, &obs, replies, 1, NAN, false, &probe) == CTRAIL_ERR_OBSERVATION);
+    scene(&obs, 5);
+    obs.neighbours[1].speed = INFINITY;
+    CHECK(38, ctrail_plan_step(storage, sizeof storage, &obs, replies, 1, NAN, false, &probe) == CTRAIL_ERR_OBSERVATION);
+    scene(&obs, 5);
+    obs.lanes = 1; /* the ego's lane 1 is not on a one-lane road */
+    CHECK(39, ctrail_plan_step(storage, sizeof storage, &obs, replies, 1, NAN, false, &probe) == CTRAIL_ERR_PLANNER);
+    CHECK(40, memcmp(&probe, &untouched, sizeof probe) == 0);
+
+    /* After every refusal the planner still plans. */
+    scene(&obs, 5);
+    CHECK(41, ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, 0.8f, false, &plan) == CTRAIL_OK);
+    CHECK(42, plan.action <= CTRAIL_SLOWER && plan.degraded == 0);
+    printf("ctrail C ABI: every check passed (planner %zu bytes, align %zu)\n", size, ctrail_planner_align());
+    return 0;
+}
