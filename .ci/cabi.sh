@@ -11,5 +11,5 @@ cargo clippy --lib --tests -- -D warnings
 cargo build --release
 cargo build --release --target thumbv7em-none-eabihf
 ls -l target/thumbv7em-none-eabihf/release/libctrail_cabi.a
-cc -std=c11 -Wall -Wextra -Werror -Iinclude tests/smoke.c target/release/libctrail_cabi.a -lm -o target/smoke
+cc -std=c11 -Wall -Wextra -Werror -pthread -Iinclude tests/smoke.c target/release/libctrail_cabi.a -lm -o target/smoke
 ./target/smoke

@@ -14,10 +14,12 @@
 //! placing the planner into the caller's memory. The core forbids `unsafe`.
 //!
 //! Memory: the planner is [`ctrail_planner_size`] bytes (23 696 at the
-//! defaults on a 64-bit host). A call's stack holds the observation
-//! (~1.3 KB), up to [`CTRAIL_MAX_REPLIES`] parsed replies and the search's
-//! per-simulation copy of the world (~7 KB); size an ECU task's stack for
-//! about 32 KB.
+//! defaults on a 64-bit host). A call's stack holds the observation, up to
+//! [`CTRAIL_MAX_REPLIES`] parsed replies, the worlds recall builds and the
+//! search's per-simulation copy of the world: one 16-vehicle cycle with
+//! five replies needed 68–72 KB of stack on x86_64 (release), and the C
+//! smoke test runs one in a 96 KB thread stack, so a growth past that
+//! fails CI.
 #![cfg_attr(not(test), no_std)]
 
 use core::ffi::c_void;

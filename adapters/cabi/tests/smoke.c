@@ -1,15 +1,22 @@
 /* The C ABI from C: a planner in static storage plans three cycles of a
  * highway scene with one good reply, one garbage reply and one failed
- * query, then every refusal the header lists. Exits 0 when every check
- * holds, else the number of the failed check. Built and run by
+ * query, then every refusal the header lists, then one cycle of a
+ * 16-vehicle scene on a thread with a STACK_KB stack (the stack an ECU task
+ * needs: it crashes, and fails CI, if a call ever needs more). Exits 0 when
+ * every check holds, else the number of the failed check. Built and run by
  * .ci/cabi.sh. */
 #include "ctrail.h"
 
 #include <math.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <string.h>
 
 static _Alignas(16) unsigned char storage[64 * 1024];
+
+/* One call at 16 vehicles needed 68-72 KB on x86_64 (release) when this was
+ * written; the margin covers other compilers' frames. */
+#define STACK_KB 96
 
 #define CHECK(n, cond)                                           \
     do {                                                         \
@@ -44,6 +51,25 @@ static void scene(ctrail_observation *o, uint64_t step) {
     o->neighbour_count = 2;
     o->neighbours[0] = car(992, 130.0f + dx, 2, 25.0f);
     o->neighbours[1] = car(712, 160.0f + dx, 1, 22.0f);
+}
+
+/* One cycle of a 16-vehicle scene with five replies; its status. */
+static void *dense_cycle(void *status) {
+    ctrail_observation o;
+    scene(&o, 0);
+    o.neighbour_count = 16;
+    for (uint32_t k = 0; k < 16; k++) {
+        o.neighbours[k] = car(k + 1, 60.0f + 15.0f * (float)k, (int32_t)(k % 3), 22.0f + (float)(k % 5));
+    }
+    const char *reply = "Action: Faster\nRelation: [(659, 1, Back)]";
+    ctrail_text replies[5];
+    for (int k = 0; k < 5; k++) {
+        replies[k].bytes = (const uint8_t *)reply;
+        replies[k].len = strlen(reply);
+    }
+    ctrail_plan plan;
+    *(int32_t *)status = ctrail_plan_step(storage, sizeof storage, &o, replies, 5, NAN, false, &plan);
+    return NULL;
 }
 
 int main(void) {
@@ -123,6 +149,17 @@ int main(void) {
     scene(&obs, 5);
     CHECK(41, ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, 0.8f, false, &plan) == CTRAIL_OK);
     CHECK(42, plan.action <= CTRAIL_SLOWER && plan.degraded == 0);
-    printf("ctrail C ABI: every check passed (planner %zu bytes, align %zu)\n", size, ctrail_planner_align());
+    /* The stack a call needs. */
+    CHECK(50, ctrail_planner_init(storage, sizeof storage, 3) == CTRAIL_OK);
+    pthread_attr_t attr;
+    pthread_t thread;
+    int32_t status = -100;
+    CHECK(51, pthread_attr_init(&attr) == 0);
+    CHECK(52, pthread_attr_setstacksize(&attr, STACK_KB * 1024) == 0);
+    CHECK(53, pthread_create(&thread, &attr, dense_cycle, &status) == 0);
+    CHECK(54, pthread_join(thread, NULL) == 0);
+    CHECK(55, status == CTRAIL_OK);
+    printf("ctrail C ABI: every check passed (planner %zu bytes, align %zu; a 16-vehicle cycle in a %d KB stack)\n",
+           size, ctrail_planner_align(), STACK_KB);
     return 0;
 }
