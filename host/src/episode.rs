@@ -366,7 +366,7 @@ pub fn run_episode(
             break;
         }
     }
-    let metrics = MetricsConfig::default();
+    let (ade, fde, success) = score(&displacement, crashed, off_road, &config.core.metrics);
     Ok(EpisodeLog {
         config: config.clone(),
         backend: backend.name(),
@@ -374,10 +374,26 @@ pub fn run_episode(
         steps,
         crashed,
         off_road,
-        ade: displacement.ade().ok(),
-        fde: displacement.fde().ok(),
-        success: displacement.success(crashed, off_road, &metrics).ok(),
+        ade,
+        fde,
+        success,
     })
+}
+
+/// ADE, FDE and success of an episode (SPEC §9) under the configured
+/// `metrics` (its δ), each `None` when the episode has no step.
+#[must_use]
+pub fn score(
+    displacement: &Displacement,
+    crashed: bool,
+    off_road: bool,
+    metrics: &MetricsConfig,
+) -> (Option<f32>, Option<f32>, Option<bool>) {
+    (
+        displacement.ade().ok(),
+        displacement.fde().ok(),
+        displacement.success(crashed, off_road, metrics).ok(),
+    )
 }
 
 fn ms(d: Duration) -> f64 {

@@ -29,9 +29,9 @@
 //! ([`crate::dataset::round`]) for other uses.
 
 use crate::dataset::{Layout, Recording, Track, TrackState};
-use crate::episode::{CycleRecord, EpisodeConfig, EpisodeError, EpisodeWorld, plan_cycle};
+use crate::episode::{CycleRecord, EpisodeConfig, EpisodeError, EpisodeWorld, plan_cycle, score};
 use crate::llm::LlmBackend;
-use ctrail_core::metrics::{Displacement, MetricsConfig};
+use ctrail_core::metrics::Displacement;
 use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_core::planner::{Planner, UpdateReport};
 use ctrail_core::sim::collision::{Body, is_colliding};
@@ -567,7 +567,7 @@ pub fn run_replay(
             break;
         }
     }
-    let metrics = MetricsConfig::default();
+    let (ade, fde, success) = score(&displacement, crashed, off_road, &episode.core.metrics);
     Ok(ReplayLog {
         config: config.clone(),
         recording: recording.id,
@@ -576,9 +576,9 @@ pub fn run_replay(
         steps,
         crashed,
         off_road,
-        ade: displacement.ade().ok(),
-        fde: displacement.fde().ok(),
-        success: displacement.success(crashed, off_road, &metrics).ok(),
+        ade,
+        fde,
+        success,
     })
 }
 

@@ -288,3 +288,21 @@ fn a_dead_llm_degrades_every_replay_step_and_the_replay_still_scores() {
     }
     assert!(log.ade.is_some_and(f32::is_finite));
 }
+
+#[test]
+fn success_uses_the_configured_delta() {
+    let r = sample(DatasetKind::HighD);
+    let with_delta = |delta: f32| {
+        let mut episode = EpisodeConfig {
+            steps: 4,
+            ..EpisodeConfig::default()
+        };
+        episode.core.metrics.delta = delta;
+        let mut llm = SyntheticLlm::new(SyntheticConfig::default());
+        let log = run_replay(&r, &ReplayConfig::new(episode, 8, 25), &mut llm, |_| {}).unwrap();
+        assert!(!log.crashed && !log.off_road);
+        log.success
+    };
+    assert_eq!(with_delta(1.0e6), Some(true));
+    assert_eq!(with_delta(0.0), Some(false));
+}
