@@ -1,0 +1,208 @@
+/* cycles.c: the cycles the MCU runner runs (adapters/cabi/firmware), the
+ * same on the emulated Cortex-M4F (mcu.c) and on the host (host.c):
+ * tests/smoke.c's highway scene (three cycles with a good, a garbage and a
+ * failed reply, then one with no valid answer and one past the deadline),
+ * then an 8-vehicle and a 16-neighbour scene. Per cycle it prints one
+ * `result` line (action, C_t bits, FNV-1a hash of the whole plan), which
+ * the runner compares between host and MCU, and on the MCU the counts:
+ * `instructions`, `stack_peak_bytes`. Nothing here formats a float: the
+ * figures are integers and bit patterns. */
+#include "ctrail.h"
+#include "probe.h"
+
+#include <stddef.h>
+#include <stdint.h>
+
+static _Alignas(16) unsigned char storage[48 * 1024];
+
+static void put_u64(uint64_t v) {
+    char buf[24];
+    int n = 0;
+    do {
+        buf[n++] = (char)('0' + v % 10);
+        v /= 10;
+    } while (v != 0);
+    char out[24];
+    for (int k = 0; k < n; k++) {
+        out[k] = buf[n - 1 - k];
+    }
+    out[n] = 0;
+    probe_write(out);
+}
+
+static void put_hex(uint64_t v, int digits) {
+    char out[20];
+    out[0] = '0';
+    out[1] = 'x';
+    for (int k = 0; k < digits; k++) {
+        out[2 + k] = "0123456789abcdef"[(v >> (4 * (digits - 1 - k))) & 0xF];
+    }
+    out[2 + digits] = 0;
+    probe_write(out);
+}
+
+/* `name value` on a line of its own. */
+static void put_line(const char *name, uint64_t value) {
+    probe_write(name);
+    probe_write(" ");
+    put_u64(value);
+    probe_write("\n");
+}
+
+static uint32_t float_bits(float f) {
+    union {
+        float f;
+        uint32_t u;
+    } pun = {f};
+    return pun.u;
+}
+
+/* FNV-1a over the plan's 136 bytes (no padding: the layout is pinned). */
+static uint64_t plan_hash(const ctrail_plan *plan) {
+    const unsigned char *bytes = (const unsigned char *)plan;
+    uint64_t h = 0xcbf29ce484222325ull;
+    for (size_t k = 0; k < sizeof *plan; k++) {
+        h ^= bytes[k];
+        h *= 0x100000001b3ull;
+    }
+    return h;
+}
+
+static ctrail_vehicle car(uint32_t id, float x, int32_t lane, float speed) {
+    ctrail_vehicle v = {0};
+    v.id = id;
+    v.x = x;
+    v.y = 4.0f * (float)lane;
+    v.speed = speed;
+    v.lane = lane;
+    v.target_lane = lane;
+    v.target_speed = speed;
+    return v;
+}
+
+/* tests/smoke.c's scene: the ego and two neighbours on three lanes. */
+static void smoke_scene(ctrail_observation *o, uint64_t step) {
+    *o = (ctrail_observation){0};
+    o->sequence = step;
+    o->time = (float)step;
+    o->scenario = CTRAIL_HIGHWAY;
+    o->lanes = 3;
+    o->speed_limit = 30.0f;
+    o->length = 2000.0f;
+    float dx = 25.0f * (float)step;
+    o->ego = car(659, 100.0f + dx, 1, 25.0f);
+    o->neighbour_count = 2;
+    o->neighbours[0] = car(992, 130.0f + dx, 2, 25.0f);
+    o->neighbours[1] = car(712, 160.0f + dx, 1, 22.0f);
+}
+
+/* tests/smoke.c's dense scene with `neighbours` others around the ego. */
+static void dense_scene(ctrail_observation *o, uint32_t neighbours, uint64_t step) {
+    smoke_scene(o, step);
+    o->neighbour_count = neighbours;
+    float dx = 25.0f * (float)step;
+    for (uint32_t k = 0; k < neighbours; k++) {
+        o->neighbours[k] = car(k + 1, 60.0f + 15.0f * (float)k + dx, (int32_t)(k % 3), 22.0f + (float)(k % 5));
+    }
+}
+
+static int cycle_number;
+
+/* One measured ctrail_plan_step; prints its counts (MCU) and its result
+ * line. Returns the status. */
+static int32_t measured_step(const char *name, const ctrail_observation *obs, const ctrail_text *replies,
+                             size_t count, float reward, bool deadline_missed) {
+    ctrail_plan plan = {0};
+    probe_start();
+    int32_t status = ctrail_plan_step(storage, sizeof storage, obs, replies, count, reward, deadline_missed, &plan);
+    probe_cost cost = probe_stop();
+    probe_write("cycle ");
+    put_u64((uint64_t)cycle_number);
+    probe_write(" ");
+    probe_write(name);
+    probe_write(" vehicles ");
+    put_u64(1 + obs->neighbour_count);
+    probe_write(" replies ");
+    put_u64(count);
+    probe_write("\n");
+    if (probe_counts()) {
+        put_line("instructions", cost.instructions);
+        put_line("stack_peak_bytes", cost.stack_bytes);
+    }
+    probe_write("result ");
+    put_u64((uint64_t)cycle_number);
+    probe_write(" status ");
+    put_u64((uint64_t)(uint32_t)status);
+    probe_write(" action ");
+    put_u64(plan.action);
+    probe_write(" c_t ");
+    put_hex(float_bits(plan.c_t), 8);
+    probe_write(" visits");
+    for (int a = 0; a < 5; a++) {
+        probe_write(" ");
+        put_u64(plan.visits[a]);
+    }
+    probe_write(" hash ");
+    put_hex(plan_hash(&plan), 16);
+    probe_write("\n");
+    cycle_number++;
+    return status;
+}
+
+static float not_a_number(void) {
+    union {
+        uint32_t u;
+        float f;
+    } pun = {0x7fc00000u};
+    return pun.f;
+}
+
+int cycles_main(void) {
+    put_line("planner_storage_bytes", ctrail_planner_size());
+    if (ctrail_planner_size() > sizeof storage) {
+        probe_write("the planner needs more storage than the runner has\n");
+        return 2;
+    }
+    const char *good = "Action: Turn-Left\nRelation: [(659, 992, RightAhead), (659, 712, Ahead)]";
+    const char *garbage = "I cannot help with driving.";
+    size_t good_len = 0, garbage_len = 0;
+    while (good[good_len]) good_len++;
+    while (garbage[garbage_len]) garbage_len++;
+    ctrail_text replies[5] = {
+        {(const uint8_t *)good, good_len},
+        {(const uint8_t *)garbage, garbage_len},
+        {NULL, 0},
+    };
+    ctrail_observation obs;
+    int failed = 0;
+
+    if (ctrail_planner_init(storage, sizeof storage, 7) != CTRAIL_OK) return 4;
+    for (uint64_t step = 0; step < 3; step++) {
+        smoke_scene(&obs, step);
+        failed |= measured_step("smoke", &obs, replies, 3, step == 0 ? not_a_number() : 0.8f, false) != 0;
+    }
+    ctrail_text none[1] = {{NULL, 0}};
+    smoke_scene(&obs, 3);
+    failed |= measured_step("smoke-no-answer", &obs, none, 1, 0.8f, false) != 0;
+    smoke_scene(&obs, 4);
+    failed |= measured_step("smoke-deadline", &obs, replies, 1, 0.8f, true) != 0;
+
+    const char *faster = "Action: Faster\nRelation: [(659, 1, Back)]";
+    size_t faster_len = 0;
+    while (faster[faster_len]) faster_len++;
+    for (int k = 0; k < 5; k++) {
+        replies[k].bytes = (const uint8_t *)faster;
+        replies[k].len = faster_len;
+    }
+    static const uint32_t sizes[2] = {7, 16};
+    static const char *const names[2] = {"dense-8-vehicles", "dense-16-neighbours"};
+    for (int s = 0; s < 2; s++) {
+        if (ctrail_planner_init(storage, sizeof storage, 3) != CTRAIL_OK) return 5;
+        for (uint64_t step = 0; step < 3; step++) {
+            dense_scene(&obs, sizes[s], step);
+            failed |= measured_step(names[s], &obs, replies, 5, step == 0 ? not_a_number() : 0.8f, false) != 0;
+        }
+    }
+    put_line("cycles", (uint64_t)cycle_number);
+    return failed ? 1 : 0;
+}
