@@ -30,6 +30,7 @@ pub mod relation;
 pub mod rng;
 pub mod sim;
 pub mod trust;
+pub mod validate;
 pub mod vocab;
 
 pub use config::Config;

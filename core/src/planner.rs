@@ -20,6 +20,7 @@ use crate::rng::Pcg32;
 use crate::trust::{
     self, FreshTrust, KinematicState, RelationVotes, TrustError, TrustPair, TrustTable, UpdateMode,
 };
+use crate::validate::{ObservationError, ObservationField, Problem, VehicleField, validate_reward};
 use crate::{Action, Config, VehicleId};
 use core::fmt;
 use postcard::experimental::max_size::MaxSize;
@@ -79,8 +80,9 @@ impl Degradation {
 /// Why a planner call failed. Its state is unchanged when one is returned.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum PlanError<E> {
-    /// The observation holds NaN or infinite numbers.
-    NonFinite,
+    /// The observation (or the reward given with it) is not physically
+    /// valid ([`crate::validate`]): the field and what is wrong with it.
+    Invalid(ObservationError),
     /// The world model could not be built from the observation.
     Model(E),
     /// `plan` was called without a `recall` for this cycle.
@@ -98,7 +100,7 @@ pub enum PlanError<E> {
 impl<E: fmt::Debug> fmt::Display for PlanError<E> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            PlanError::NonFinite => f.write_str("observation holds non-finite numbers"),
+            PlanError::Invalid(e) => write!(f, "invalid input: {e}"),
             PlanError::Model(e) => write!(f, "world model: {e:?}"),
             PlanError::NoRecall => f.write_str("plan() needs a recall() first"),
             PlanError::TooManyAnswers => f.write_str("more answers than 65535"),
@@ -188,7 +190,7 @@ pub struct Plan {
 /// What `update` found.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
 pub struct UpdateReport {
-    /// The reward taken (clamped to `[0, 1]`).
+    /// The reward taken (in `[0, 1]`).
     pub reward: f32,
     /// Kinematic trust of the ego's predicted state against the next
     /// observation (SPEC §4): how well the world model foresaw the step.
@@ -263,9 +265,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         observation: &Observation<N>,
         answers: &[Option<Reply<T>>],
     ) -> Result<TrustReport<N>, PlanError<M::Error>> {
-        if !observation.is_finite() {
-            return Err(PlanError::NonFinite);
-        }
+        observation.validate().map_err(PlanError::Invalid)?;
         let model = M::from_observation(observation).map_err(PlanError::Model)?;
         self.recall_with_model(model, observation, answers)
     }
@@ -280,9 +280,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         observation: &Observation<N>,
         answers: &[Option<Reply<T>>],
     ) -> Result<TrustReport<N>, PlanError<M::Error>> {
-        if !observation.is_finite() {
-            return Err(PlanError::NonFinite);
-        }
+        observation.validate().map_err(PlanError::Invalid)?;
         let queries = u16::try_from(answers.len()).map_err(|_| PlanError::TooManyAnswers)?;
         let cfg = &self.config;
         let ego = observation.ego;
@@ -305,9 +303,19 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
             N,
         > = heapless::Vec::new();
         let mut rpa = (0u32, 0u32);
-        for other in &observation.neighbours {
-            let oracle = relation::relation(ego.pose(), other.x, other.y, &cfg.relation)
-                .map_err(|RelationError::NonFinite| PlanError::NonFinite)?;
+        for (k, other) in observation.neighbours.iter().enumerate() {
+            // Validated finite above; the error names the field all the same.
+            let oracle = relation::relation(ego.pose(), other.x, other.y, &cfg.relation).map_err(
+                |RelationError::NonFinite| {
+                    PlanError::Invalid(ObservationError {
+                        field: ObservationField::Neighbour {
+                            index: u16::try_from(k).unwrap_or(u16::MAX),
+                            field: VehicleField::X,
+                        },
+                        problem: Problem::NonFinite,
+                    })
+                },
+            )?;
             let mut votes = RelationVotes::default();
             for reply in answers.iter().flatten() {
                 if let Some(r) = reply.relation_of(other.id) {
@@ -498,16 +506,15 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
 
     /// Update: the reward of the executed step (in `[0, 1]`) steers the next
     /// cycle's decay (SPEC §6.3); the next observation checks the ego's
-    /// predicted step.
+    /// predicted step. A reward outside `[0, 1]` or an observation that is
+    /// not valid is refused ([`PlanError::Invalid`]), changing nothing.
     pub fn update(
         &mut self,
         next: &Observation<N>,
         reward: f32,
     ) -> Result<UpdateReport, PlanError<M::Error>> {
-        if !reward.is_finite() || !next.is_finite() {
-            return Err(PlanError::NonFinite);
-        }
-        let reward = crate::math::clamp01(reward);
+        validate_reward(reward).map_err(PlanError::Invalid)?;
+        next.validate().map_err(PlanError::Invalid)?;
         let ego_consistency = match self.predicted_ego.take() {
             Some(p) => Some(
                 trust::kinematic_trust(&p, &next.ego.kinematic_state(), &self.config.trust)
@@ -715,15 +722,38 @@ mod tests {
         assert_eq!(planner.plan(false).err(), Some(PlanError::NoRecall));
         let mut bad = scene();
         bad.neighbours[0].speed = f32::NAN;
+        let speed = ObservationField::Neighbour {
+            index: 0,
+            field: VehicleField::Speed,
+        };
         assert_eq!(
             planner.recall(&bad, &replies(GOOD, 5)).err(),
-            Some(PlanError::NonFinite)
+            Some(PlanError::Invalid(ObservationError {
+                field: speed,
+                problem: Problem::NonFinite
+            }))
+        );
+        bad.neighbours[0].speed = 15.0;
+        bad.road.speed_limit = -1.0;
+        let refused = planner.recall(&bad, &replies(GOOD, 5)).unwrap_err();
+        assert_eq!(
+            refused.to_string(),
+            "invalid input: road.speed_limit is below its range [0, 100]"
         );
         assert!(planner.trust_table().is_empty());
-        assert_eq!(
-            planner.update(&scene(), f32::INFINITY).err(),
-            Some(PlanError::NonFinite)
-        );
+        for reward in [f32::INFINITY, 1e308_f64 as f32, -0.1, 1.5] {
+            let e = planner.update(&scene(), reward).unwrap_err();
+            assert!(
+                matches!(
+                    e,
+                    PlanError::Invalid(ObservationError {
+                        field: ObservationField::Reward,
+                        ..
+                    })
+                ),
+                "{reward}: {e}"
+            );
+        }
     }
 
     #[test]

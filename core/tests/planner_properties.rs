@@ -3,25 +3,28 @@
 //! each other or kilometres away, extreme but finite numbers — and any
 //! reply text give either a typed error or a legal plan, over several
 //! cycles of recall, plan and update; never a panic, and never a NaN in
-//! what it reports. Non-finite numbers are always refused.
+//! what it reports. Non-finite and out-of-range numbers are always refused
+//! ([`Observation::validate`]).
 
 use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_core::parse::{Reply, parse_reply};
 use ctrail_core::planner::{Ablation, PlanError, Planner};
 use ctrail_core::sim::World;
+use ctrail_core::validate::Problem;
 use ctrail_core::{Action, Config};
 use proptest::prelude::*;
 
 fn coordinate() -> impl Strategy<Value = f32> + Clone {
     prop_oneof![
-        4 => -50.0f32..450.0,
-        1 => -1.0e6f32..1.0e6,
+        8 => -50.0f32..450.0,
+        1 => -1.0e5f32..1.0e5,
         1 => Just(0.0f32),
+        1 => -1.0e6f32..1.0e6,
     ]
 }
 
 fn speed() -> impl Strategy<Value = f32> + Clone {
-    prop_oneof![4 => 0.0f32..40.0, 1 => -100.0f32..100.0, 1 => Just(1.0e5f32)]
+    prop_oneof![8 => 0.0f32..40.0, 1 => -100.0f32..100.0, 1 => Just(1.0e5f32)]
 }
 
 /// A lane: mostly one the road has (`lanes` of them), else any.
@@ -126,22 +129,10 @@ fn reply_text() -> impl Strategy<Value = String> {
     .prop_map(|pieces| pieces.concat())
 }
 
-/// A highway observation whose every lane the road has, whose lanes fit a
-/// `World`'s 32 and whose ids are unique: one the planner must always
-/// plan on.
+/// A valid highway observation ([`Observation::validate`]): one the
+/// planner must always plan on.
 fn well_formed_highway(obs: &Observation<8>) -> bool {
-    let lanes = i32::from(obs.road.lanes);
-    let in_road = |l: i32| (0..lanes).contains(&l);
-    let mut ids: Vec<u32> = obs.neighbours.iter().map(|n| n.id).collect();
-    ids.push(obs.ego.id);
-    ids.sort_unstable();
-    let unique = ids.windows(2).all(|w| matches!(w, [a, b] if a != b));
-    obs.road.scenario == Scenario::Highway
-        && lanes <= 32
-        && unique
-        && std::iter::once(&obs.ego)
-            .chain(&obs.neighbours)
-            .all(|v| in_road(v.lane) && in_road(v.target_lane))
+    obs.road.scenario == Scenario::Highway && obs.validate().is_ok()
 }
 
 fn config() -> Config {
@@ -196,7 +187,8 @@ proptest! {
             prop_assert!(plan.c_t.is_finite());
             prop_assert!(plan.root.iter().all(|r| r.q.is_finite() && r.prior.is_finite()), "{plan:?}");
             if let Err(e) = planner.update(obs, reward) {
-                prop_assert!(!well_formed_highway(obs), "update: {e} on {obs:?}");
+                let valid_reward = (0.0..=1.0).contains(&reward);
+                prop_assert!(!well_formed_highway(obs) || !valid_reward, "update: {e} on {obs:?}");
             }
         }
     }
@@ -209,7 +201,7 @@ proptest! {
     ) {
         let mut planner: Planner<World, 8> = Planner::new(config(), Ablation::default(), 1);
         let before = planner.trust_table().clone();
-        let mut broken = obs;
+        let mut broken = obs.clone();
         match which {
             0 => broken.ego.x = bad,
             1 => broken.ego.speed = bad,
@@ -222,8 +214,16 @@ proptest! {
             },
         }
         let answers: Vec<Option<Reply>> = Vec::new();
-        prop_assert!(matches!(planner.recall(&broken, &answers), Err(PlanError::NonFinite)));
-        prop_assert!(matches!(planner.update(&broken, 0.5), Err(PlanError::NonFinite)));
+        let refused = planner.recall(&broken, &answers).err();
+        prop_assert!(matches!(refused, Some(PlanError::Invalid(_))), "{refused:?}");
+        // Where nothing else was wrong, the error names the broken number.
+        if obs.validate().is_ok() {
+            prop_assert_eq!(refused, Some(PlanError::Invalid(broken.validate().unwrap_err())));
+            if let Some(PlanError::Invalid(e)) = refused {
+                prop_assert_eq!(e.problem, Problem::NonFinite);
+            }
+        }
+        prop_assert!(matches!(planner.update(&broken, 0.5), Err(PlanError::Invalid(_))));
         prop_assert_eq!(planner.trust_table(), &before);
         prop_assert_eq!(planner.cycle(), 0);
     }

@@ -9,7 +9,7 @@ use ctrail_core::Config;
 use ctrail_core::metrics::{Displacement, MetricsConfig};
 use ctrail_core::observation::{Observation, Scenario};
 use ctrail_core::parse::{self, Reply};
-use ctrail_core::planner::{Ablation, Plan, Planner, TrustReport, UpdateReport};
+use ctrail_core::planner::{Ablation, Plan, PlanError, Planner, TrustReport, UpdateReport};
 use ctrail_core::sim::planning::{observe, reference_step, reference_world};
 use ctrail_core::sim::setup::{SceneConfig, spawn_scene};
 use ctrail_core::sim::{SimError, StepOutcome, World};
@@ -234,6 +234,10 @@ pub fn plan_cycle(
     cycle_number: u64,
     model: Option<EpisodeWorld>,
 ) -> Result<CycleRecord, EpisodeError> {
+    // Before the LLM is asked: a synthetic one simulates the observation.
+    observation
+        .validate()
+        .map_err(|e| EpisodeError::Planner(PlanError::<SimError>::Invalid(e).to_string()))?;
     let prompt = commonsense_prompt(observation, &config.core.relation);
     let neighbour_ids: Vec<u32> = observation.neighbours.iter().map(|n| n.id).collect();
     let start = Instant::now();
