@@ -2,6 +2,9 @@
 //! test is one defect found by fuzzing or by hand, and failed (or
 //! panicked) before the fix.
 
+// Helpers outside `#[test]` functions fail the test the same way.
+#![allow(clippy::unwrap_used)]
+
 use ctrail_core::Config;
 use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_core::parse::Reply;
