@@ -404,7 +404,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
                 .alpha()
                 .unwrap_or([cfg.policy.eps; Action::COUNT])
         } else {
-            let prior = policy::action_prior(&action_votes, queries, &cfg.policy)
+            let prior = policy::action_prior(&action_votes, queries, model.actions(), &cfg.policy)
                 .map_err(PlanError::Policy)?;
             let target =
                 policy::dirichlet_target(&prior, c_t, &cfg.policy).map_err(PlanError::Policy)?;
@@ -460,7 +460,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
             SelectionRule::TrustPuct
         };
         let prior = policy::restricted(
-            &self.policy.draw(&mut self.rng, &cfg.policy),
+            &self.policy.pi(&mut self.rng, &cfg.policy),
             current.model.actions(),
         );
         let guidance = Guidance {
@@ -475,16 +475,9 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
 
         let mut next = current.model.clone();
         next.step(report.choice);
-        for entry_id in self
-            .table
-            .iter()
-            .map(|e| e.id)
-            .collect::<heapless::Vec<VehicleId, N>>()
-        {
-            if let Some(state) = next.vehicle_state(entry_id) {
-                self.table.set_prediction(entry_id, state);
-            }
-        }
+        // SPEC §6.2: a prediction is for the next cycle only; a vehicle the
+        // model does not hold now has none, so on its return `P = O`.
+        self.table.refresh_predictions(|id| next.vehicle_state(id));
         self.predicted_ego = Some(next.ego_state());
         let plan = Plan {
             cycle: self.cycle,

@@ -1,10 +1,13 @@
 //! The Dirichlet trust policy (SPEC §7, paper Eqs. 6 and 14): the LLM's
 //! action votes become a prior, trust sharpens it, an EMA carries it across
-//! cycles, and one draw per cycle gives the search its `π`.
+//! cycles, and the search's `π` is its mean (profile `ctrail`) or one draw
+//! per cycle (profile `paper`).
 
+use crate::config::Profile;
 use crate::rng::{uniform_open01, uniform01};
 use crate::{Action, ActionSet, math};
 use core::fmt;
+use postcard::experimental::max_size::MaxSize;
 use rand_core::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -14,7 +17,8 @@ pub type ActionValues = [f32; Action::COUNT];
 /// Why the policy could not be computed. Nothing changes when one is returned.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PolicyError {
-    /// An input or parameter was NaN or infinite, or an `alpha` not positive.
+    /// An input or parameter was NaN or infinite, an `alpha` negative, or
+    /// every `alpha` zero.
     NonFinite,
     /// `M = 0`.
     NoQueries,
@@ -32,37 +36,74 @@ impl fmt::Display for PolicyError {
     }
 }
 
-/// Policy hyper-parameters with SPEC's defaults (SPEC §7).
+/// How the search's `π` comes from `alpha_t` (SPEC §7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, MaxSize)]
+pub enum PriorRule {
+    /// The mean `alpha_t / Σ alpha_t` (profile `ctrail`).
+    #[default]
+    Mean,
+    /// One `Dirichlet(alpha_t)` draw per cycle (profile `paper`).
+    Draw,
+}
+
+impl PriorRule {
+    /// The name used in configuration files and logs (`mean`, `draw`).
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            PriorRule::Mean => "mean",
+            PriorRule::Draw => "draw",
+        }
+    }
+}
+
+/// Policy hyper-parameters (SPEC §7). [`Default`] is the `ctrail`
+/// profile's; [`PolicyConfig::for_profile`] gives either profile's.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct PolicyConfig {
-    /// Floor `eps` of every action's share, 0.1.
+    /// Floor `eps` of every offered action's share, 0.1.
     pub eps: f32,
     /// Trust sharpening `beta`, 1.5.
     pub beta: f32,
-    /// EMA weight `gamma_diri` of the new target, 0.3.
+    /// EMA weight `gamma_diri` of the new target: 1.0 in `ctrail` (no EMA),
+    /// 0.3 in `paper`.
     pub gamma_diri: f32,
-    /// Use the mean `alpha / Σ alpha` instead of a draw.
-    pub use_mean: bool,
+    /// Mean or one draw: `Mean` in `ctrail`, `Draw` in `paper`.
+    pub prior: PriorRule,
+}
+
+impl PolicyConfig {
+    /// SPEC §7's defaults of `profile`.
+    #[must_use]
+    pub const fn for_profile(profile: Profile) -> Self {
+        let (gamma_diri, prior) = match profile {
+            Profile::Ctrail => (1.0, PriorRule::Mean),
+            Profile::Paper => (0.3, PriorRule::Draw),
+        };
+        PolicyConfig {
+            eps: 0.1,
+            beta: 1.5,
+            gamma_diri,
+            prior,
+        }
+    }
 }
 
 impl Default for PolicyConfig {
     fn default() -> Self {
-        PolicyConfig {
-            eps: 0.1,
-            beta: 1.5,
-            gamma_diri: 0.3,
-            use_mean: false,
-        }
+        Self::for_profile(Profile::Ctrail)
     }
 }
 
 pub use crate::vocab::ActionVotes;
 
-/// The action prior `f(a) = count(a) / M + eps` (SPEC §7).
+/// The action prior `f(a) = count(a) / M + eps` for an action of `allowed`,
+/// `0` for one the scene does not offer (SPEC §7; an empty set offers all).
 pub fn action_prior(
     votes: &ActionVotes,
     m: u16,
+    allowed: ActionSet,
     config: &PolicyConfig,
 ) -> Result<ActionValues, PolicyError> {
     if m == 0 {
@@ -75,7 +116,14 @@ pub fn action_prior(
         return Err(PolicyError::NonFinite);
     }
     let m = f32::from(m);
-    Ok(votes.counts.map(|n| f32::from(n) / m + config.eps))
+    let allowed = allowed.or_all();
+    let mut f = [0.0f32; Action::COUNT];
+    for a in allowed.iter() {
+        if let (Some(slot), Some(n)) = (f.get_mut(a.index()), votes.counts.get(a.index())) {
+            *slot = f32::from(*n) / m + config.eps;
+        }
+    }
+    Ok(f)
 }
 
 /// The target `alpha~(a) = f(a) (1 + beta C_t)` (SPEC §7).
@@ -141,7 +189,10 @@ impl DirichletPolicy {
         smooth: bool,
         config: &PolicyConfig,
     ) -> Result<ActionValues, PolicyError> {
-        if target.iter().any(|a| !a.is_finite() || *a <= 0.0) || !config.gamma_diri.is_finite() {
+        if target.iter().any(|a| !a.is_finite() || *a < 0.0)
+            || !target.iter().any(|a| *a > 0.0)
+            || !config.gamma_diri.is_finite()
+        {
             return Err(PolicyError::NonFinite);
         }
         let next = match (self.alpha, smooth) {
@@ -158,11 +209,11 @@ impl DirichletPolicy {
         normalise(&self.alpha.unwrap_or([1.0; Action::COUNT]))
     }
 
-    /// `π` for this cycle: one Dirichlet draw, or the mean with
-    /// `config.use_mean` (uniform at `t = 0`).
-    pub fn draw<R: Rng + ?Sized>(&self, rng: &mut R, config: &PolicyConfig) -> ActionValues {
-        match self.alpha {
-            Some(alpha) if !config.use_mean => sample_dirichlet(&alpha, rng),
+    /// `π` for this cycle by `config.prior`: the mean, or one Dirichlet
+    /// draw (uniform at `t = 0` either way; only a draw takes from `rng`).
+    pub fn pi<R: Rng + ?Sized>(&self, rng: &mut R, config: &PolicyConfig) -> ActionValues {
+        match (self.alpha, config.prior) {
+            (Some(alpha), PriorRule::Draw) => sample_dirichlet(&alpha, rng),
             _ => self.mean(),
         }
     }
@@ -281,12 +332,12 @@ mod tests {
 
     #[test]
     fn prior_target_and_ema_follow_spec() {
-        let cfg = PolicyConfig::default();
+        let cfg = PolicyConfig::for_profile(Profile::Paper);
         let mut votes = ActionVotes::default();
         [Action::Faster, Action::Faster, Action::Idle]
             .iter()
             .for_each(|a| votes.add(*a));
-        let f = action_prior(&votes, 5, &cfg).unwrap_or_default();
+        let f = action_prior(&votes, 5, ActionSet::ALL, &cfg).unwrap_or_default();
         assert_eq!(f, [0.1, 0.3, 0.1, 0.5, 0.1]);
         let target = dirichlet_target(&f, 0.5, &cfg).unwrap_or_default();
         assert!((target[3] - 0.5 * 1.75).abs() < 1e-6);
@@ -298,6 +349,45 @@ mod tests {
         let second = policy.update(&other, true, &cfg).unwrap_or_default();
         assert!((second[0] - (0.7 * target[0] + 0.3)).abs() < 1e-6);
         assert_eq!(votes.majority(), Some(Action::Faster));
+    }
+
+    #[test]
+    fn the_profiles_differ_in_the_ema_and_in_mean_or_draw() {
+        let (ctrail, paper) = (
+            PolicyConfig::for_profile(Profile::Ctrail),
+            PolicyConfig::for_profile(Profile::Paper),
+        );
+        assert_eq!(PolicyConfig::default(), ctrail);
+        assert_eq!((ctrail.gamma_diri, ctrail.prior), (1.0, PriorRule::Mean));
+        assert_eq!((paper.gamma_diri, paper.prior), (0.3, PriorRule::Draw));
+        let policy = DirichletPolicy::with_alpha([0.2, 3.0, 0.5, 8.0, 1.0]);
+        let mut rng = Pcg32::seed_from_u64(5);
+        assert_eq!(policy.pi(&mut rng, &ctrail), policy.mean());
+        let untouched = rng;
+        assert_ne!(policy.pi(&mut rng, &paper), policy.mean());
+        assert_ne!(rng, untouched, "a draw takes from the RNG");
+    }
+
+    #[test]
+    fn an_action_the_scene_does_not_offer_gets_no_share() {
+        let cfg = PolicyConfig::default();
+        let mut votes = ActionVotes::default();
+        [Action::LaneLeft, Action::Faster, Action::Faster]
+            .iter()
+            .for_each(|a| votes.add(*a));
+        let f = action_prior(&votes, 5, ActionSet::LONGITUDINAL, &cfg).unwrap_or_default();
+        assert_eq!(f, [0.0, 0.1, 0.0, 0.5, 0.1]);
+        let mut policy = DirichletPolicy::new();
+        let alpha = policy.update(&f, true, &cfg).unwrap_or_default();
+        assert_eq!(alpha, f, "zeros are a valid concentration");
+        let mut rng = Pcg32::seed_from_u64(2);
+        let draw = policy.pi(&mut rng, &PolicyConfig::for_profile(Profile::Paper));
+        assert_eq!((draw[0], draw[2]), (0.0, 0.0));
+        assert_eq!(
+            policy.update(&[0.0; 5], true, &cfg),
+            Err(PolicyError::NonFinite),
+            "an all-zero concentration is refused"
+        );
     }
 
     #[test]
@@ -324,7 +414,7 @@ mod tests {
     fn bad_inputs_are_errors() {
         let cfg = PolicyConfig::default();
         assert_eq!(
-            action_prior(&ActionVotes::default(), 0, &cfg),
+            action_prior(&ActionVotes::default(), 0, ActionSet::ALL, &cfg),
             Err(PolicyError::NoQueries)
         );
         let mut policy = DirichletPolicy::new();

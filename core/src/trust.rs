@@ -352,15 +352,16 @@ impl<const N: usize> TrustTable<N> {
         self.cycle = 0;
     }
 
-    /// Records the state predicted for `id` at the next cycle (SPEC §6.2).
-    /// Returns `false` when the vehicle is not in the table.
-    pub fn set_prediction(&mut self, id: VehicleId, predicted: KinematicState) -> bool {
-        match self.entries.iter_mut().find(|e| e.id == id) {
-            Some(entry) => {
-                entry.predicted = Some(predicted);
-                true
-            }
-            None => false,
+    /// Replaces every entry's prediction with `predict(id)` (SPEC §6.2: one
+    /// cycle ahead, never older): an entry the world model cannot predict
+    /// now — a vehicle out of view — keeps none, so on its return it is
+    /// compared with itself (`P = O`), not with a state from cycles ago.
+    pub fn refresh_predictions(
+        &mut self,
+        mut predict: impl FnMut(VehicleId) -> Option<KinematicState>,
+    ) {
+        for entry in self.entries.iter_mut() {
+            entry.predicted = predict(entry.id);
         }
     }
 

@@ -2,6 +2,7 @@
 //! stays in [0, 1] for every finite input, non-finite input is an error and
 //! never a NaN, the parser never panics, and a seed fixes a Dirichlet draw.
 
+use ctrail_core::config::Profile;
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
 use ctrail_core::policy::{DirichletPolicy, PolicyConfig, sample_dirichlet};
 use ctrail_core::rng::Pcg32;
@@ -142,7 +143,7 @@ proptest! {
         prop_assert!((a.iter().sum::<f32>() - 1.0).abs() < 1e-4);
         prop_assert!(a.iter().all(|x| unit(*x)));
         let policy = DirichletPolicy::with_alpha(alpha);
-        let c = policy.draw(&mut Pcg32::seed_from_u64(seed), &PolicyConfig::default());
+        let c = policy.pi(&mut Pcg32::seed_from_u64(seed), &PolicyConfig::for_profile(Profile::Paper));
         prop_assert_eq!(c.map(f32::to_bits), a.map(f32::to_bits));
     }
 }

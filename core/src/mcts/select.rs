@@ -1,16 +1,20 @@
-//! Selection rules of the search (SPEC §8): trust-aware PUCT (paper Eq. 7)
-//! and UCB1, the degraded fallback and the "without Dirichlet policy"
-//! ablation.
+//! Selection rules of the search (SPEC §8): trust-aware PUCT (the `ctrail`
+//! profile's blend of the prior toward uniform, or paper Eq. 7) and UCB1,
+//! the degraded fallback and the "without Dirichlet policy" ablation.
 
+use crate::config::Profile;
 use crate::policy::ActionValues;
 use crate::{Action, ActionSet, math};
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
-/// Search hyper-parameters with SPEC's defaults (SPEC §8).
+/// Search hyper-parameters with SPEC's defaults (SPEC §8); [`Default`] is
+/// the `ctrail` profile's.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct SearchConfig {
+    /// Which PUCT score: `TrustBlend` in `ctrail`, `Paper` in `paper`.
+    pub score: ScoreRule,
     /// Simulations per plan `K`, 50.
     pub simulations: u32,
     /// Cut-off depth in policy steps, 10.
@@ -29,6 +33,18 @@ pub struct SearchConfig {
     pub first_play: FirstPlay,
 }
 
+/// PUCT's exploration term (SPEC §8).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, MaxSize)]
+pub enum ScoreRule {
+    /// `lambda P(a) sqrt(N) / (1 + N(a))` with `P = C_t π + (1 - C_t) u`:
+    /// the LLM's prior at full trust, uniform over the offered actions at
+    /// none (profile `ctrail`).
+    #[default]
+    TrustBlend,
+    /// `lambda C_t π(a) sqrt(N) / (1 + N(a))`, paper Eq. 7 (profile `paper`).
+    Paper,
+}
+
 /// What PUCT takes `Q(h, a)` to be for an action not yet tried at a node
 /// that has been visited (SPEC §8 leaves it open; at a fresh node every
 /// action ties and the prior picks, whatever this says).
@@ -44,9 +60,15 @@ pub enum FirstPlay {
     Optimistic,
 }
 
-impl Default for SearchConfig {
-    fn default() -> Self {
+impl SearchConfig {
+    /// SPEC §8's defaults of `profile`.
+    #[must_use]
+    pub const fn for_profile(profile: Profile) -> Self {
         SearchConfig {
+            score: match profile {
+                Profile::Ctrail => ScoreRule::TrustBlend,
+                Profile::Paper => ScoreRule::Paper,
+            },
             simulations: 50,
             depth: 10,
             gamma: 0.99,
@@ -54,8 +76,14 @@ impl Default for SearchConfig {
             lambda: 1.0,
             c_uct: core::f32::consts::SQRT_2,
             trust_floor: 0.05,
-            first_play: FirstPlay::default(),
+            first_play: FirstPlay::OptimisticAtRoot,
         }
+    }
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        Self::for_profile(Profile::Ctrail)
     }
 }
 
@@ -100,27 +128,66 @@ pub struct NodeStats {
     pub n: [u32; Action::COUNT],
 }
 
-/// PUCT scores `Q/q_scale + lambda C_t π(a) sqrt(N(h)) / (1 + N(h,a))`
-/// (SPEC §8).
+/// The weights PUCT's exploration term and its ties use (SPEC §8), per
+/// action: `P(a) = C_t π(a) + (1 - C_t) u(a)` under
+/// [`ScoreRule::TrustBlend`], with `u` uniform over `allowed` (all actions
+/// when it is empty) and 0 elsewhere; `C_t π(a)` under [`ScoreRule::Paper`].
+#[must_use]
+pub fn exploration_weights(
+    rule: ScoreRule,
+    prior: &ActionValues,
+    trust: f32,
+    allowed: ActionSet,
+) -> ActionValues {
+    match rule {
+        ScoreRule::TrustBlend => {
+            let allowed = allowed.or_all();
+            let uniform = 1.0 / allowed.len().max(1) as f32;
+            let mut weights = [0.0f32; Action::COUNT];
+            for ((i, w), p) in weights.iter_mut().enumerate().zip(prior) {
+                let u = if Action::from_index(i).is_some_and(|a| allowed.contains(a)) {
+                    uniform
+                } else {
+                    0.0
+                };
+                *w = trust * p + (1.0 - trust) * u;
+            }
+            weights
+        }
+        ScoreRule::Paper => prior.map(|p| trust * p),
+    }
+}
+
+/// What PUCT's ties go to (SPEC §8): `P` under [`ScoreRule::TrustBlend`],
+/// `π` under [`ScoreRule::Paper`].
+#[must_use]
+pub fn tie_weights(rule: ScoreRule, prior: &ActionValues, weights: &ActionValues) -> ActionValues {
+    match rule {
+        ScoreRule::TrustBlend => *weights,
+        ScoreRule::Paper => *prior,
+    }
+}
+
+/// PUCT scores `Q/q_scale + lambda w(a) sqrt(N(h)) / (1 + N(h,a))` with `w`
+/// from [`exploration_weights`] (SPEC §8).
 #[must_use]
 pub fn puct_scores(
     stats: &NodeStats,
-    prior: &ActionValues,
-    trust: f32,
+    weights: &ActionValues,
     lambda: f32,
     q_scale: f32,
 ) -> ActionValues {
     let total: u32 = stats.n.iter().sum();
     let root = math::sqrt(total as f32);
     let mut scores = [0.0f32; Action::COUNT];
-    for (((s, q), n), p) in scores.iter_mut().zip(&stats.q).zip(&stats.n).zip(prior) {
-        *s = q / q_scale + lambda * trust * p * root / (1.0 + *n as f32);
+    for (((s, q), n), w) in scores.iter_mut().zip(&stats.q).zip(&stats.n).zip(weights) {
+        *s = q / q_scale + lambda * w * root / (1.0 + *n as f32);
     }
     scores
 }
 
-/// The PUCT choice: the highest score; ties to the larger prior, then the
-/// lower index (SPEC §8). NaN scores never win.
+/// The PUCT choice: the highest score; ties to the larger `prior` (the
+/// [`tie_weights`]), then the lower index (SPEC §8). NaN scores never win.
 #[must_use]
 pub fn puct_choice(scores: &ActionValues, prior: &ActionValues) -> Action {
     puct_choice_among(scores, prior, ActionSet::ALL)
@@ -199,7 +266,8 @@ mod tests {
     fn a_fresh_node_follows_the_prior() {
         let stats = NodeStats::default();
         let prior = [0.1, 0.2, 0.1, 0.5, 0.1];
-        let scores = puct_scores(&stats, &prior, 1.0, 1.0, 9.56);
+        let weights = exploration_weights(ScoreRule::TrustBlend, &prior, 1.0, ActionSet::ALL);
+        let scores = puct_scores(&stats, &weights, 1.0, 9.56);
         assert_eq!(scores, [0.0; 5]);
         assert_eq!(puct_choice(&scores, &prior), Action::Faster);
         assert_eq!(puct_choice(&scores, &[0.2; 5]), Action::LaneLeft);
@@ -212,10 +280,35 @@ mod tests {
             n: [1, 2, 0, 4, 1],
         };
         let prior = [0.2; 5];
-        let s = puct_scores(&stats, &prior, 0.5, 1.0, 2.0);
+        let weights = exploration_weights(ScoreRule::Paper, &prior, 0.5, ActionSet::ALL);
+        let s = puct_scores(&stats, &weights, 1.0, 2.0);
         let root = 8.0f32.sqrt();
         assert!((s[3] - (2.0 + 0.5 * 0.2 * root / 5.0)).abs() < 1e-6);
         assert!((s[2] - (0.5 * 0.2 * root)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_blend_goes_from_the_prior_at_full_trust_to_uniform_at_none() {
+        let prior = [0.0, 0.9, 0.0, 0.05, 0.05];
+        let blend = |trust| {
+            exploration_weights(
+                ScoreRule::TrustBlend,
+                &prior,
+                trust,
+                ActionSet::LONGITUDINAL,
+            )
+        };
+        assert_eq!(blend(1.0), prior);
+        let third = 1.0 / 3.0;
+        assert_eq!(blend(0.0), [0.0, third, 0.0, third, third]);
+        let half = blend(0.5);
+        assert!((half[1] - (0.45 + third / 2.0)).abs() < 1e-6, "{half:?}");
+        assert!((half.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        // Paper Eq. 7: lower trust shrinks every bonus alike.
+        let paper = exploration_weights(ScoreRule::Paper, &prior, 0.5, ActionSet::ALL);
+        assert_eq!(paper, prior.map(|p| 0.5 * p));
+        assert_eq!(tie_weights(ScoreRule::Paper, &prior, &paper), prior);
+        assert_eq!(tie_weights(ScoreRule::TrustBlend, &prior, &half), half);
     }
 
     #[test]

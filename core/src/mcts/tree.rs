@@ -155,6 +155,13 @@ struct PathStep {
     reward: f32,
 }
 
+/// PUCT's per-action weights of one search, computed once from its
+/// [`Guidance`] and the profile's score (SPEC §8).
+struct PuctWeights {
+    exploration: ActionValues,
+    ties: ActionValues,
+}
+
 /// How one search picks actions inside the tree.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Guidance {
@@ -163,7 +170,8 @@ pub struct Guidance {
     /// `π`, per action (used by PUCT at every node: the LLM was asked about
     /// the root's scene, and its prior is the only one there is).
     pub prior: ActionValues,
-    /// `C_t`, the weight of the prior (PUCT only).
+    /// `C_t`: how far PUCT follows `prior` (SPEC §8's blend, or the scale
+    /// of paper Eq. 7's bonus).
     pub trust: f32,
 }
 
@@ -225,6 +233,12 @@ impl<const NODES: usize> Tree<NODES> {
 
         let q_scale = config.q_scale();
         let allowed = root.actions();
+        let weights =
+            select::exploration_weights(config.score, &guidance.prior, guidance.trust, allowed);
+        let puct = PuctWeights {
+            exploration: weights,
+            ties: select::tie_weights(config.score, &guidance.prior, &weights),
+        };
         let mut refused = 0u32;
         let mut path = [PathStep {
             node: 0,
@@ -238,7 +252,7 @@ impl<const NODES: usize> Tree<NODES> {
             let mut discount = 1.0f32;
             let mut leaf_value = 0.0f32;
             while steps < depth && discount >= config.tau {
-                let action = self.select(node, guidance, config, q_scale, allowed);
+                let action = self.select(node, guidance.rule, &puct, config, q_scale, allowed);
                 let transition = model.step(action);
                 let reward = sanitise(transition.reward);
                 if let Some(slot) = path.get_mut(steps) {
@@ -271,7 +285,8 @@ impl<const NODES: usize> Tree<NODES> {
     fn select(
         &self,
         node: u32,
-        guidance: &Guidance,
+        rule: SelectionRule,
+        puct: &PuctWeights,
         config: &SearchConfig,
         q_scale: f32,
         allowed: ActionSet,
@@ -281,7 +296,7 @@ impl<const NODES: usize> Tree<NODES> {
             .get(node as usize)
             .map(Node::stats)
             .unwrap_or_default();
-        match guidance.rule {
+        match rule {
             SelectionRule::TrustPuct => {
                 let optimistic = match config.first_play {
                     FirstPlay::Zero => false,
@@ -295,14 +310,8 @@ impl<const NODES: usize> Tree<NODES> {
                         }
                     }
                 }
-                let scores = select::puct_scores(
-                    &stats,
-                    &guidance.prior,
-                    guidance.trust,
-                    config.lambda,
-                    q_scale,
-                );
-                select::puct_choice_among(&scores, &guidance.prior, allowed)
+                let scores = select::puct_scores(&stats, &puct.exploration, config.lambda, q_scale);
+                select::puct_choice_among(&scores, &puct.ties, allowed)
             }
             SelectionRule::Ucb1 => {
                 select::ucb1_choice_among(&stats, config.c_uct, q_scale, allowed)

@@ -296,9 +296,13 @@ impl<const N: usize, const L: usize> WorldModel for World<N, L> {
     /// One policy step; a simulator error ends the simulation with reward 0.
     fn step(&mut self, action: Action) -> Transition {
         match World::step(self, action) {
+            // SPEC §8: off road ends a simulation in every scenario, even
+            // where the episode itself goes on (highway-env's
+            // `offroad_terminal` is false): the search must not value a
+            // future beyond leaving the road.
             Ok(out) => Transition {
                 reward: out.reward,
-                terminal: out.terminated || out.truncated || out.crashed,
+                terminal: out.terminated || out.truncated || out.crashed || !out.on_road,
             },
             Err(_) => Transition {
                 reward: 0.0,

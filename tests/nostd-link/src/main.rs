@@ -12,7 +12,8 @@ use ctrail_core::policy::{ActionVotes, DirichletPolicy, PolicyConfig, action_pri
 use ctrail_core::relation::{Pose, RelationConfig, relation};
 use ctrail_core::rng::Pcg32;
 use ctrail_core::trust::{self, FreshTrust, RelationVotes, TrustConfig, TrustPair, TrustTable, UpdateMode};
-use ctrail_core::{Action, Relation};
+use ctrail_core::config::Profile;
+use ctrail_core::{Action, ActionSet, Relation};
 use rand_core::SeedableRng;
 
 const REPLY: &[u8] = b"Action: Turn-Left\nRelation: [(659, 992, RightAhead), (659, 712, Ahead)]";
@@ -43,11 +44,11 @@ fn run() -> Result<f32, i32> {
     let policy_config = PolicyConfig::default();
     let mut actions = ActionVotes::default();
     actions.add(Action::LaneLeft);
-    let prior = action_prior(&actions, 1, &policy_config).map_err(|_| 11)?;
+    let prior = action_prior(&actions, 1, ActionSet::ALL, &policy_config).map_err(|_| 11)?;
     let target = dirichlet_target(&prior, c_t, &policy_config).map_err(|_| 12)?;
     let mut policy = DirichletPolicy::new();
     policy.update(&target, true, &policy_config).map_err(|_| 13)?;
-    let pi = policy.draw(&mut Pcg32::seed_from_u64(7), &policy_config);
+    let pi = policy.pi(&mut Pcg32::seed_from_u64(7), &PolicyConfig::for_profile(Profile::Paper));
     let sum: f32 = pi.iter().sum();
     if !(0.999..=1.001).contains(&sum) {
         return Err(14);
