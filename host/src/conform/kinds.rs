@@ -3,12 +3,13 @@
 //! the [`Checker`].
 
 use super::check::{Checker, Failure, Fields, Read, integer, malformed, number};
+use ctrail_core::config::Profile;
 use ctrail_core::mcts::select::{self, NodeStats};
 use ctrail_core::parse::{self, ParseConfig};
-use ctrail_core::policy::{self, ActionVotes, DirichletPolicy, PolicyConfig};
+use ctrail_core::policy::{self, ActionVotes, DirichletPolicy, PolicyConfig, PriorRule};
 use ctrail_core::relation::{self, Pose, RelationConfig};
 use ctrail_core::trust::{self, KinematicState, RelationVotes, TrustConfig, TrustPair};
-use ctrail_core::{Action, Relation, VehicleId, metrics};
+use ctrail_core::{Action, ActionSet, Relation, VehicleId, metrics};
 use serde_json::{Value, json};
 use std::path::Path;
 
@@ -306,15 +307,54 @@ fn five(field: &str, values: Vec<f32>) -> Read<[f32; 5]> {
     }
 }
 
+/// The fixture's `params.profile` (SPEC §10: `paper` when missing).
+fn fixture_profile(params: &Fields<'_>) -> Read<Profile> {
+    match params.get("profile") {
+        None | Some(Value::Null) => Ok(Profile::Paper),
+        Some(Value::String(name)) => match Profile::from_name(name) {
+            Some(p) => Ok(p),
+            None => malformed(
+                &params.name("profile"),
+                format!("unknown profile {name:?} (known: ctrail, paper)"),
+            ),
+        },
+        Some(_) => malformed(&params.name("profile"), "not a profile name"),
+    }
+}
+
+/// The fixture's optional `input.allowed` action names (all five when missing).
+fn allowed_actions(input: &Fields<'_>) -> Read<ActionSet> {
+    let Some(value) = input.get("allowed").filter(|v| !v.is_null()) else {
+        return Ok(ActionSet::ALL);
+    };
+    let field = input.name("allowed");
+    let Value::Array(names) = value else {
+        return malformed(&field, "not a list of action names");
+    };
+    let mut actions = Vec::with_capacity(names.len());
+    for (i, name) in names.iter().enumerate() {
+        match name.as_str().and_then(Action::from_name) {
+            Some(a) => actions.push(a),
+            None => return malformed(&format!("{field}[{i}]"), "not an action name"),
+        }
+    }
+    let set = ActionSet::of(&actions);
+    if set.is_empty() {
+        return malformed(&field, "offers no action");
+    }
+    Ok(set)
+}
+
 fn dirichlet_kind(input: &Fields<'_>, params: &Fields<'_>, check: &mut Checker<'_>) -> Read<()> {
-    let d = PolicyConfig::default();
+    let d = PolicyConfig::for_profile(fixture_profile(params)?);
     let config = PolicyConfig {
         eps: params.f32_or("eps", d.eps)?,
         beta: params.f32_or("beta", d.beta)?,
         gamma_diri: params.f32_or("gamma_diri", d.gamma_diri)?,
-        use_mean: true,
+        prior: PriorRule::Mean,
     };
     let m = query_count(input)?;
+    let allowed = allowed_actions(input)?;
     let mut votes = ActionVotes::default();
     for name in answer_list("input.answers", input.required("answers")?, m)?
         .into_iter()
@@ -331,7 +371,7 @@ fn dirichlet_kind(input: &Fields<'_>, params: &Fields<'_>, check: &mut Checker<'
             DirichletPolicy::with_alpha(five("input.prev_alpha", input.f32_list("prev_alpha")?)?)
         }
     };
-    let f = policy::action_prior(&votes, m, &config).map_err(err);
+    let f = policy::action_prior(&votes, m, allowed, &config).map_err(err);
     let target = f
         .clone()
         .and_then(|f| policy::dirichlet_target(&f, trust, &config).map_err(err));
@@ -365,7 +405,8 @@ fn puct_kind(input: &Fields<'_>, params: &Fields<'_>, check: &mut Checker<'_>) -
     };
     let prior = five("input.prior", input.f32_list("prior")?)?;
     let trust = input.f32("trust")?;
-    let defaults = select::SearchConfig::default();
+    let allowed = allowed_actions(input)?;
+    let defaults = select::SearchConfig::for_profile(fixture_profile(params)?);
     let lambda = params.f32_or("lambda", defaults.lambda)?;
     let q_scale = match params.get("q_scale") {
         Some(v) if !v.is_null() => number(&params.name("q_scale"), v)?,
@@ -379,11 +420,13 @@ fn puct_kind(input: &Fields<'_>, params: &Fields<'_>, check: &mut Checker<'_>) -
             select::q_scale(params.f32_or("gamma", defaults.gamma)?, depth)
         }
     };
-    let scores = select::puct_scores(&NodeStats { q, n }, &prior, trust, lambda, q_scale);
+    let weights = select::exploration_weights(defaults.score, &prior, trust, allowed);
+    let scores = select::puct_scores(&NodeStats { q, n }, &weights, lambda, q_scale);
+    let ties = select::tie_weights(defaults.score, &prior, &weights);
     check.numbers("scores", Ok(Vec::from(scores)));
     check.named(
         "choice",
-        Ok(select::puct_choice(&scores, &prior)),
+        Ok(select::puct_choice_among(&scores, &ties, allowed)),
         Action::from_name,
     );
     Ok(())
