@@ -68,7 +68,11 @@ impl Setting {
     fn episode(&self, seed: u64, ablation: Ablation) -> EpisodeConfig {
         let mut config = highway_episode(seed, ablation);
         config.core.search.simulations = self.simulations;
-        config.core.policy.use_mean = self.mean_prior;
+        config.core.policy.prior = if self.mean_prior {
+            ctrail_core::policy::PriorRule::Mean
+        } else {
+            ctrail_core::policy::PriorRule::Draw
+        };
         config.core.policy.gamma_diri = self.gamma_diri;
         config
     }

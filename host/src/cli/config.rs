@@ -1,16 +1,22 @@
 //! The `--config ctrail.toml` file of `ctrail run` (an annotated example is
 //! `docs/ctrail.example.toml`).
 //!
-//! Top-level keys and tables are `ctrail_core::Config`'s (`samples`,
-//! `[relation]`, `[parse]`, `[trust]`, `[policy]`, `[search]`,
+//! Top-level keys and tables are `ctrail_core::Config`'s (`profile`,
+//! `samples`, `[relation]`, `[parse]`, `[trust]`, `[policy]`, `[search]`,
 //! `[metrics]`); beside them `[synthetic]` (the offline LLM's error rates),
 //! `[openai]` (the HTTP back-end) and `[episode]` (scenario, scene, steps,
-//! ablations). Every field is optional and takes its default; a key that
-//! nothing reads is an error, so a typo is never silently ignored. Command
-//! line flags override the file.
+//! ablations). Every field is optional; a key that nothing reads is an
+//! error, so a typo is never silently ignored. Command line flags override
+//! the file.
+//!
+//! The profile comes first (SPEC §7–§8): `--profile`, else the file's
+//! `profile`, else `ctrail`. The core's keys of the file then apply over
+//! `Config::for_profile(profile)`, so `profile = "paper"` with
+//! `[policy] gamma_diri = 0.5` is the paper's rules with that one change.
 
 use super::{CliError, ScenarioArg, WorldModelArg};
 use ctrail_core::Config;
+use ctrail_core::config::Profile;
 use ctrail_host::llm::openai::OpenAiConfig;
 use ctrail_host::synthetic::SyntheticConfig;
 use serde::Deserialize;
@@ -81,24 +87,46 @@ pub struct FileConfig {
     pub episode: EpisodeFile,
 }
 
-/// Reads and checks a configuration file.
+impl FileConfig {
+    /// No file: `profile`'s defaults everywhere.
+    #[must_use]
+    pub fn for_profile(profile: Profile) -> Self {
+        FileConfig {
+            core: Config::for_profile(profile),
+            ..FileConfig::default()
+        }
+    }
+}
+
+/// Reads and checks a configuration file; `profile` (the command line's)
+/// wins over the file's own `profile` key.
 ///
 /// # Errors
 /// When the file cannot be read, is not TOML, holds a value of the wrong
 /// type, or holds a key that nothing reads.
-pub fn load(path: &Path) -> Result<FileConfig, CliError> {
+pub fn load(path: &Path, profile: Option<Profile>) -> Result<FileConfig, CliError> {
     let text = std::fs::read_to_string(path).map_err(|e| super::io_error(path, &e))?;
-    parse(&text).map_err(|CliError(why)| CliError(format!("{}: {why}", path.display())))
+    parse(&text, profile).map_err(|CliError(why)| CliError(format!("{}: {why}", path.display())))
 }
 
 /// Parses the text of a configuration file (see [`load`]).
 ///
 /// # Errors
 /// As [`load`].
-pub fn parse(text: &str) -> Result<FileConfig, CliError> {
+pub fn parse(text: &str, profile: Option<Profile>) -> Result<FileConfig, CliError> {
     let mut table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| CliError(e.to_string()))?;
+    let file_profile = match table.remove("profile") {
+        None => None,
+        Some(toml::Value::String(name)) => Some(Profile::from_name(&name).ok_or_else(|| {
+            CliError(format!(
+                "profile: unknown profile {name:?} (ctrail or paper)"
+            ))
+        })?),
+        Some(_) => return Err(CliError("profile: must be \"ctrail\" or \"paper\"".into())),
+    };
+    let profile = profile.or(file_profile).unwrap_or_default();
     let mut unknown = Vec::new();
     let synthetic_table = table.remove("synthetic");
     let synthetic_seed = synthetic_table
@@ -118,7 +146,17 @@ pub fn parse(text: &str) -> Result<FileConfig, CliError> {
     }
     let openai = section(openai_table, "openai", &mut unknown)?;
     let episode = section(table.remove("episode"), "episode", &mut unknown)?;
-    let core = strict(toml::Value::Table(table), "", &mut unknown)?;
+    let mut base = match toml::Value::try_from(Config::for_profile(profile)) {
+        Ok(toml::Value::Table(t)) => t,
+        _ => {
+            return Err(CliError(
+                "the core's defaults do not form a TOML table".into(),
+            ));
+        }
+    };
+    lay_over(&mut base, table);
+    let mut core: Config = strict(toml::Value::Table(base), "", &mut unknown)?;
+    core.profile = profile;
     if !unknown.is_empty() {
         return Err(CliError(format!(
             "unknown key{} {} (docs/ctrail.example.toml lists every key)",
@@ -133,6 +171,18 @@ pub fn parse(text: &str) -> Result<FileConfig, CliError> {
         openai,
         episode,
     })
+}
+
+/// Lays `top`'s keys over `base`, table by table.
+fn lay_over(base: &mut toml::Table, top: toml::Table) {
+    for (key, value) in top {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => lay_over(b, t),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
 }
 
 fn section<T: DeserializeOwned + Default>(
@@ -162,7 +212,30 @@ mod tests {
 
     #[test]
     fn an_empty_file_is_all_defaults() {
-        assert_eq!(parse("").unwrap(), FileConfig::default());
+        assert_eq!(parse("", None).unwrap(), FileConfig::default());
+        assert_eq!(
+            parse("", Some(Profile::Paper)).unwrap(),
+            FileConfig::for_profile(Profile::Paper)
+        );
+    }
+
+    #[test]
+    fn the_profile_comes_first_and_the_file_lays_over_it() {
+        let paper = Config::for_profile(Profile::Paper);
+        let c = parse("profile = \"paper\"\n[policy]\neps = 0.2\n", None).unwrap();
+        assert_eq!(c.core.profile, Profile::Paper);
+        assert_eq!(c.core.policy.eps, 0.2);
+        assert_eq!(c.core.policy.gamma_diri, paper.policy.gamma_diri);
+        assert_eq!(c.core.search, paper.search);
+        // The command line's profile wins over the file's.
+        let c = parse("profile = \"paper\"\n", Some(Profile::Ctrail)).unwrap();
+        assert_eq!(c.core, Config::default());
+        // A key set in the file stays set under either profile.
+        let c = parse("[policy]\ngamma_diri = 0.5\n", Some(Profile::Paper)).unwrap();
+        assert_eq!(c.core.policy.gamma_diri, 0.5);
+        assert_eq!(c.core.policy.prior, paper.policy.prior);
+        assert!(parse("profile = \"spec\"\n", None).is_err());
+        assert!(parse("profile = 1\n", None).is_err());
     }
 
     #[test]
@@ -188,6 +261,7 @@ mod tests {
             density = 1.5
             without_trust = true
             "#,
+            None,
         )
         .unwrap();
         assert_eq!(c.core.samples, 3);
@@ -209,25 +283,33 @@ mod tests {
 
     #[test]
     fn typos_are_errors_with_their_path() {
-        let e = parse("[trust]\netaa = 0.7\n[episode]\nsteps = 3\nstep = 4\n").unwrap_err();
+        let e = parse(
+            "[trust]\netaa = 0.7\n[episode]\nsteps = 3\nstep = 4\n",
+            None,
+        )
+        .unwrap_err();
         assert!(e.0.contains("trust.etaa"), "{e}");
         assert!(e.0.contains("episode.step"), "{e}");
-        assert!(parse("[openai]\nmodle = \"x\"\n").is_err());
-        assert!(parse("[episode]\nscenario = \"moon\"\n").is_err());
-        assert!(parse("samples = \"five\"\n").is_err());
-        assert!(parse("synthetic = 3\n").is_err());
-        assert!(parse("[openai]\nbase_url = \"http://x/v1\"\n").is_err());
+        assert!(parse("[openai]\nmodle = \"x\"\n", None).is_err());
+        assert!(parse("[episode]\nscenario = \"moon\"\n", None).is_err());
+        assert!(parse("samples = \"five\"\n", None).is_err());
+        assert!(parse("synthetic = 3\n", None).is_err());
+        assert!(parse("[openai]\nbase_url = \"http://x/v1\"\n", None).is_err());
     }
 
     #[test]
     fn a_given_synthetic_seed_is_noticed() {
-        assert!(parse("[synthetic]\nseed = 0\n").unwrap().synthetic_seed);
+        assert!(
+            parse("[synthetic]\nseed = 0\n", None)
+                .unwrap()
+                .synthetic_seed
+        );
     }
 
     #[test]
     fn the_documented_example_parses() {
         let text = include_str!("../../../docs/ctrail.example.toml");
-        let c = parse(text).unwrap();
+        let c = parse(text, None).unwrap();
         assert_eq!(c.core, Config::default());
         assert_eq!(c.synthetic, SyntheticConfig::default());
     }

@@ -9,6 +9,7 @@ use super::replay::{DatasetArg, sample_folder};
 use super::run::{Backend, PlannerArgs, backend, planner_config};
 use super::{CliError, ScenarioArg, io_error, repository_file};
 use clap::{Args, ValueEnum};
+use ctrail_core::config::Profile;
 use ctrail_core::observation::Scenario;
 use ctrail_host::dataset::{self, DatasetKind, LoadPolicy};
 use ctrail_host::episode::EpisodeConfig;
@@ -257,6 +258,10 @@ fn bridge_flags(p: &PlannerArgs) -> Vec<String> {
     push("--llm", p.llm.clone());
     push("--model", p.model.clone());
     push("--samples", p.samples.map(|v| v.to_string()));
+    push(
+        "--profile",
+        p.profile.map(|v| Profile::from(v).name().to_owned()),
+    );
     push(
         "--config",
         p.config.as_ref().map(|c| c.display().to_string()),

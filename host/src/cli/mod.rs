@@ -16,6 +16,7 @@ pub mod serve;
 pub mod sim;
 
 use clap::ValueEnum;
+use ctrail_core::config::Profile;
 use ctrail_core::observation::Scenario;
 use ctrail_host::episode::{EpisodeError, WorldModelSource};
 use ctrail_host::llm::LlmFault;
@@ -43,6 +44,25 @@ impl From<ScenarioArg> for Scenario {
             ScenarioArg::Merge => Scenario::Merge,
             ScenarioArg::Roundabout => Scenario::Roundabout,
             ScenarioArg::Intersection => Scenario::Intersection,
+        }
+    }
+}
+
+/// A profile of SPEC §7–§8 as the command line names it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ProfileArg {
+    /// The default: π the mean of α, no EMA, PUCT's prior blended toward
+    /// uniform as trust falls.
+    Ctrail,
+    /// The paper to the letter: one Dirichlet draw, EMA 0.3, Eq. 7's score.
+    Paper,
+}
+
+impl From<ProfileArg> for Profile {
+    fn from(p: ProfileArg) -> Self {
+        match p {
+            ProfileArg::Ctrail => Profile::Ctrail,
+            ProfileArg::Paper => Profile::Paper,
         }
     }
 }

@@ -5,8 +5,9 @@
 
 use super::config::{self, FileConfig, ScenePreset};
 use super::figures::{self, Snapshot};
-use super::{CliError, ScenarioArg, WorldModelArg, io_error, median, with_aggressive};
+use super::{CliError, ProfileArg, ScenarioArg, WorldModelArg, io_error, median, with_aggressive};
 use clap::Args;
+use ctrail_core::config::Profile;
 use ctrail_core::observation::Scenario;
 use ctrail_core::planner::Ablation;
 use ctrail_core::sim::setup::SceneConfig;
@@ -64,6 +65,11 @@ pub struct PlannerArgs {
     /// Answers M sampled per step [default: 5].
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..=64))]
     pub samples: Option<u16>,
+    /// Rule set of SPEC §7–§8: `ctrail`, or `paper` (the paper to the
+    /// letter); a `--config` file's keys then apply over its defaults
+    /// [default: the file's `profile`, else ctrail].
+    #[arg(long, value_enum)]
+    pub profile: Option<ProfileArg>,
     /// TOML file of hyper-parameters (see docs/ctrail.example.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -94,14 +100,16 @@ pub struct PlannerArgs {
 }
 
 impl PlannerArgs {
-    /// The `--config` file, or the defaults when none is given.
+    /// The `--config` file over the `--profile`'s defaults, or those
+    /// defaults alone when no file is given.
     ///
     /// # Errors
     /// When the file cannot be read or holds unknown or invalid keys.
     pub fn file_config(&self) -> Result<FileConfig, CliError> {
+        let profile = self.profile.map(Profile::from);
         match &self.config {
-            Some(path) => config::load(path),
-            None => Ok(FileConfig::default()),
+            Some(path) => config::load(path, profile),
+            None => Ok(FileConfig::for_profile(profile.unwrap_or_default())),
         }
     }
 }
