@@ -586,8 +586,9 @@ fn find_labels(line: &[u8]) -> heapless::Vec<Label, MAX_LABELS_PER_LINE> {
     labels
 }
 
-/// The length of `word`, an optional `s`, `*`/`_`/spaces and a `:` at the
-/// start of `text`.
+/// The length of `word`, an optional `s`, `*`/`_`/`"`/spaces and a `:` at
+/// the start of `text`. The `"` makes a JSON key a label: `"Action": "IDLE"`
+/// (the JSON form of a constrained reply, `docs/llm.md`).
 fn label_at(text: &[u8], word: &[u8]) -> Option<usize> {
     let head = text.get(..word.len())?;
     if !head.eq_ignore_ascii_case(word) {
@@ -599,7 +600,7 @@ fn label_at(text: &[u8], word: &[u8]) -> Option<usize> {
     }
     while text
         .get(pos)
-        .is_some_and(|b| matches!(b, b'*' | b'_' | b' ' | b'\t'))
+        .is_some_and(|b| matches!(b, b'*' | b'_' | b'"' | b' ' | b'\t'))
     {
         pos += 1;
     }
@@ -849,6 +850,28 @@ mod tests {
         let next_line = parse("Action:\n  Slower\nRelation: none");
         assert_eq!(next_line.action, Ok(Action::Slower));
         assert!(next_line.is_clean());
+    }
+
+    #[test]
+    fn the_json_form_of_a_constrained_reply() {
+        let compact = parse(
+            r#"{"Action": "Faster", "Relation": [[659, 992, "RightAhead"], [659, 712, "Ahead"]]}"#,
+        );
+        assert_eq!(compact.action, Ok(Action::Faster));
+        assert_eq!(compact.relation_of(992), Some(Relation::RightAhead));
+        assert!(compact.is_clean(), "{compact:?}");
+        // As a JSON-schema grammar may write it: every tuple on a line of
+        // its own, the list's brackets on lines of their own.
+        let pretty = parse(
+            "{\n  \"Action\": \"Slower\",\n  \"Relation\": [\n    [659, 992, \"Right\"],\n    [659, 712, \"Ahead\"]\n  ]\n}",
+        );
+        assert_eq!(pretty.action, Ok(Action::Slower));
+        assert_eq!(pretty.relation_of(992), Some(Relation::Right));
+        assert_eq!(pretty.relation_of(712), Some(Relation::Ahead));
+        assert!(pretty.is_clean(), "{pretty:?}");
+        // A quote alone before the colon is no label without the word.
+        let not_a_label = parse(r#"{"reaction": "Faster"}"#);
+        assert_eq!(not_a_label.action, Err(FieldError::MissingField));
     }
 
     #[test]
