@@ -29,16 +29,74 @@ const PROMPT_ACTIONS: [Action; 5] = [
     Action::Slower,
 ];
 
-/// Builds the prompt for one observation. Where each neighbour is comes
-/// from the kinematic oracle (SPEC §2), as in the paper's example.
+/// Where the scene stands in the prompt.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum PromptLayout {
+    /// What never changes within an episode first (task, intention,
+    /// actions, relations, response format), then the scene: a server's
+    /// prompt cache keeps the unchanging prefix from one cycle to the next
+    /// and evaluates only the scene (`docs/llm.md`).
+    #[default]
+    StableFirst,
+    /// The paper's figure's order: task, scene, intention, actions,
+    /// relations, response format.
+    Paper,
+}
+
+/// Builds the prompt for one observation in the default layout
+/// ([`PromptLayout::StableFirst`]).
 #[must_use]
 pub fn commonsense_prompt<const N: usize>(
     observation: &Observation<N>,
     oracle: &RelationConfig,
 ) -> String {
+    commonsense_prompt_in(observation, oracle, PromptLayout::default())
+}
+
+/// Builds the prompt for one observation in `layout`. Where each neighbour
+/// is comes from the kinematic oracle (SPEC §2), as in the paper's example.
+#[must_use]
+pub fn commonsense_prompt_in<const N: usize>(
+    observation: &Observation<N>,
+    oracle: &RelationConfig,
+    layout: PromptLayout,
+) -> String {
     let mut out = String::with_capacity(2048);
     out.push_str(TASK);
     out.push('\n');
+    match layout {
+        PromptLayout::Paper => {
+            push_scene(&mut out, observation, oracle);
+            out.push('\n');
+            push_instructions(&mut out, observation.road.scenario);
+        }
+        PromptLayout::StableFirst => {
+            push_instructions(&mut out, observation.road.scenario);
+            out.push('\n');
+            push_scene(&mut out, observation, oracle);
+        }
+    }
+    out
+}
+
+/// The actions a scenario offers, in the order the prompt lists them
+/// (intersection-v0: no lane change).
+#[must_use]
+pub fn offered_actions(scenario: Scenario) -> Vec<Action> {
+    let offered = actions_of(scenario);
+    PROMPT_ACTIONS
+        .iter()
+        .copied()
+        .filter(|a| offered.contains(*a))
+        .collect()
+}
+
+/// `[DRIVING SCENARIO]`: the road, the ego and every neighbour.
+fn push_scene<const N: usize>(
+    out: &mut String,
+    observation: &Observation<N>,
+    oracle: &RelationConfig,
+) {
     out.push_str("[DRIVING SCENARIO]\n");
     let _ = writeln!(
         out,
@@ -64,15 +122,16 @@ pub fn commonsense_prompt<const N: usize>(
             kinematics(other)
         );
     }
-    out.push('\n');
+}
+
+/// Intention, available actions and relations, response format: the same
+/// for every cycle of a scenario.
+fn push_instructions(out: &mut String, scenario: Scenario) {
     out.push_str(INTENTION);
     out.push('\n');
     out.push_str("[AVAILABLE ACTIONS]\nExactly one high-level action must be selected from:\n");
-    // Only those the scenario offers (intersection-v0: no lane change).
-    let offered = actions_of(observation.road.scenario);
-    let actions: Vec<&str> = PROMPT_ACTIONS
+    let actions: Vec<&str> = offered_actions(scenario)
         .iter()
-        .filter(|a| offered.contains(**a))
         .map(|a| a.prompt_name())
         .collect();
     out.push_str(&actions.join(" | "));
@@ -81,7 +140,6 @@ pub fn commonsense_prompt<const N: usize>(
     out.push_str(&relations.join(" | "));
     out.push_str("\n\n");
     out.push_str(RESPONSE_FORMAT);
-    out
 }
 
 /// The paper's example scene (its prompt figure): ego 659 in the leftmost
@@ -166,7 +224,11 @@ mod tests {
 
     #[test]
     fn the_papers_prompt_is_reproduced() {
-        let prompt = commonsense_prompt(&paper_example(), &RelationConfig::default());
+        let prompt = commonsense_prompt_in(
+            &paper_example(),
+            &RelationConfig::default(),
+            PromptLayout::Paper,
+        );
         let golden = "[TASK]
 You are given a structured description of a driving environment, including the driving scenario, the ego vehicle's intention, and a predefined set of high-level actions and relations. Your task is to analyze the provided context and generate two types of outputs:
 • [Action] A recommended high-level driving action selected from the available action set.
@@ -194,5 +256,24 @@ Action: ActionName
 Relation: [(Ego Vehicle ID, Surrounding Vehicle ID, Relation)]
 ";
         assert_eq!(prompt, golden);
+    }
+
+    #[test]
+    fn the_stable_first_layout_holds_the_same_lines_with_the_scene_last() {
+        let o = paper_example();
+        let paper = commonsense_prompt_in(&o, &RelationConfig::default(), PromptLayout::Paper);
+        let stable = commonsense_prompt(&o, &RelationConfig::default());
+        let mut a: Vec<&str> = paper.lines().collect();
+        let mut b: Vec<&str> = stable.lines().collect();
+        a.sort_unstable();
+        b.sort_unstable();
+        assert_eq!(a, b);
+        let scene = stable.find("[DRIVING SCENARIO]").unwrap();
+        assert!(stable.find("[RESPONSE FORMAT]").unwrap() < scene);
+        // Two cycles of one scene share everything before the scene.
+        let mut later = o.clone();
+        later.ego.x += 20.0;
+        let next = commonsense_prompt(&later, &RelationConfig::default());
+        assert_eq!(next.get(..scene), stable.get(..scene));
     }
 }

@@ -8,8 +8,10 @@
 
 use ctrail_core::observation::Observation;
 use ctrail_host::llm::cache::CachedBackend;
+use ctrail_host::llm::constrain::{ConstrainMode, Constraint, SchemaField};
 use ctrail_host::llm::openai::{ApiKey, OpenAiBackend, OpenAiConfig};
 use ctrail_host::llm::{LlmBackend, LlmCycle, LlmFault, LlmRequest};
+use ctrail_host::prompt::paper_example;
 use serde_json::{Value, json};
 use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
@@ -231,10 +233,12 @@ fn config(url: String) -> OpenAiConfig {
         base_url: url,
         model: "test-model".into(),
         max_tokens: 64,
-        request_timeout: Duration::from_secs(5),
-        cycle_deadline: Duration::from_secs(5),
+        request_timeout: Some(Duration::from_secs(5)),
+        cycle_deadline: Some(Duration::from_secs(5)),
         max_retries: 3,
         backoff_base: Duration::from_millis(20),
+        // Unconstrained, so the scripted servers see only the cycle's requests.
+        constrain: ConstrainMode::Off,
         ..OpenAiConfig::default()
     }
 }
@@ -339,7 +343,7 @@ fn a_reply_slower_than_the_deadline_is_cut_off_at_the_deadline() {
         Server::start(|_, body| Reply::ok(honest(body, "late")).after(Duration::from_secs(3)));
     let deadline = Duration::from_millis(400);
     let mut b = backend(OpenAiConfig {
-        cycle_deadline: deadline,
+        cycle_deadline: Some(deadline),
         ..config(server.url())
     });
     let started = Instant::now();
@@ -372,8 +376,8 @@ fn a_request_timeout_clipped_to_the_deadline_is_the_deadline_missed() {
     let deadline = Duration::from_millis(300);
     for _ in 0..5 {
         let mut b = backend(OpenAiConfig {
-            cycle_deadline: deadline,
-            request_timeout: deadline,
+            cycle_deadline: Some(deadline),
+            request_timeout: Some(deadline),
             ..config(server.url())
         });
         let cycle = ask(&mut b, 2);
@@ -402,7 +406,7 @@ fn answers_in_by_the_deadline_are_kept_and_the_rest_missed() {
     });
     let deadline = Duration::from_millis(500);
     let mut b = backend(OpenAiConfig {
-        cycle_deadline: deadline,
+        cycle_deadline: Some(deadline),
         ..config(server.url())
     });
     let cycle = ask(&mut b, 3);
@@ -482,7 +486,7 @@ fn retries_stop_at_the_deadline() {
     let mut b = backend(OpenAiConfig {
         max_retries: 100,
         backoff_base: Duration::from_millis(40),
-        cycle_deadline: deadline,
+        cycle_deadline: Some(deadline),
         ..config(server.url())
     });
     let cycle = ask(&mut b, 2);
@@ -612,8 +616,8 @@ fn a_request_over_its_timeout_is_a_timeout() {
     let server =
         Server::start(|_, body| Reply::ok(honest(body, "s")).after(Duration::from_millis(1500)));
     let mut b = backend(OpenAiConfig {
-        request_timeout: Duration::from_millis(200),
-        cycle_deadline: Duration::from_secs(3),
+        request_timeout: Some(Duration::from_millis(200)),
+        cycle_deadline: Some(Duration::from_secs(3)),
         ..config(server.url())
     });
     let cycle = ask(&mut b, 2);
@@ -703,8 +707,8 @@ fn the_closed_loop_degrades_on_every_fault_and_logs_it() {
             .as_ref()
             .map_or_else(|| format!("http://{}/v1", unused_port()), Server::url);
         let mut config = config(url);
-        config.cycle_deadline = Duration::from_millis(600);
-        config.request_timeout = Duration::from_millis(600);
+        config.cycle_deadline = Some(Duration::from_millis(600));
+        config.request_timeout = Some(Duration::from_millis(600));
         let mut llm = backend(config);
         let episode = EpisodeConfig {
             steps: 2,
@@ -743,4 +747,168 @@ fn unused_port() -> SocketAddr {
         .unwrap()
         .local_addr()
         .unwrap()
+}
+
+/// Asks with the paper's example scene (ego 659; 992 and 712).
+fn ask_scene(backend: &mut impl LlmBackend, samples: usize) -> LlmCycle {
+    let observation = paper_example();
+    let request = LlmRequest {
+        prompt: "Which action?",
+        samples,
+        temperature: 0.7,
+        max_tokens: 64,
+        cycle: 0,
+        observation: &observation,
+    };
+    backend.query(&request)
+}
+
+/// A llama.cpp-like server: applies `grammar` (answers the probe's forced
+/// shape), ignores `n`, refuses OpenAI's `json_schema` with a 500.
+fn grammar_server() -> Server {
+    Server::start(|_, body| {
+        if body["response_format"]["type"] == "json_schema" {
+            return Reply::status(500);
+        }
+        match body["grammar"].as_str() {
+            Some(g) if g.contains("ctrail-") => Reply::ok(chat(&["ctrail-042".to_owned()])),
+            Some(_) => Reply::ok(chat(&[
+                "Action: Faster\nRelation: [(659, 992, RightAhead), (659, 712, Ahead)]".to_owned(),
+            ])),
+            None => Reply::ok(chat(&["Sure! I think we should go.".to_owned()])),
+        }
+    })
+}
+
+#[test]
+fn auto_probes_once_then_sends_this_scenes_grammar_and_its_max_tokens() {
+    let server = grammar_server();
+    let url = server.url();
+    let mut b = backend(OpenAiConfig {
+        constrain: ConstrainMode::Auto,
+        ..config(url.clone())
+    });
+    let (constraint, notice) = b.resolve_constraint();
+    assert_eq!(constraint, Constraint::Grammar);
+    assert_eq!(notice, None);
+    // The probe asked n = 2 and got one choice: n is ignored.
+    assert_eq!(b.server_honours_n(), Some(false));
+    assert!(b.name().ends_with("constrain=grammar"), "{}", b.name());
+    let cycle = ask_scene(&mut b, 3);
+    assert!(cycle.answers.iter().all(|a| a.text.is_ok()), "{cycle:?}");
+    let seen = server.seen.lock().unwrap();
+    // One probe, then three concurrent n = 1 requests (n is known ignored).
+    assert_eq!(seen.len(), 4);
+    let body = &seen[1].body;
+    assert_eq!(body["n"], 1);
+    let grammar = body["grammar"].as_str().unwrap();
+    assert!(grammar.contains(r#""(659, 992, " rel ")""#), "{grammar}");
+    assert!(grammar.contains(r#""(659, 712, " rel ")""#), "{grammar}");
+    // The longest reply the grammar allows, not the request's 64.
+    assert_eq!(body["max_tokens"], 79);
+    drop(seen);
+
+    // A second back-end for the same URL and model asks no probe again.
+    let mut again = backend(OpenAiConfig {
+        constrain: ConstrainMode::Auto,
+        ..config(url)
+    });
+    assert_eq!(again.resolve_constraint().0, Constraint::Grammar);
+    assert_eq!(server.requests(), 4);
+}
+
+#[test]
+fn json_schema_finds_the_spelling_the_server_takes() {
+    let server = Server::start(|_, body| {
+        let format = &body["response_format"];
+        if format["type"] == "json_schema" {
+            return Reply::status(500);
+        }
+        if format["type"] == "json_object" && format["schema"].is_object() {
+            let text = if format["schema"]["properties"]["ctrail"].is_object() {
+                r#"{"ctrail": 4711}"#
+            } else {
+                r#"{"Action": "Slower", "Relation": [[659, 712, "Ahead"]]}"#
+            };
+            return Reply::ok(chat(&[text.to_owned(), text.to_owned()]));
+        }
+        Reply::status(400)
+    });
+    let mut b = backend(OpenAiConfig {
+        constrain: ConstrainMode::JsonSchema,
+        model: "schema-model".into(),
+        ..config(server.url())
+    });
+    assert_eq!(
+        b.resolve_constraint().0,
+        Constraint::JsonSchema(SchemaField::JsonObject)
+    );
+    assert_eq!(b.server_honours_n(), Some(true));
+    let cycle = ask_scene(&mut b, 2);
+    assert_eq!(
+        texts(&cycle),
+        [r#"{"Action": "Slower", "Relation": [[659, 712, "Ahead"]]}"#; 2]
+    );
+    let seen = server.seen.lock().unwrap();
+    let last = &seen.last().unwrap().body;
+    assert_eq!(last["n"], 2);
+    let schema = &last["response_format"]["schema"];
+    assert_eq!(
+        schema["properties"]["Relation"]["items"]["prefixItems"][1],
+        json!({"enum": [992, 712]})
+    );
+    assert!(last.get("grammar").is_none());
+}
+
+#[test]
+fn auto_falls_back_to_off_with_a_notice_when_nothing_is_taken() {
+    // Takes any field and ignores it: the probe's forced shapes never come back.
+    let server = Server::start(|_, _| Reply::ok(chat(&["Hello there!".to_owned()])));
+    let mut b = backend(OpenAiConfig {
+        constrain: ConstrainMode::Auto,
+        model: "plain-model".into(),
+        ..config(server.url())
+    });
+    let (constraint, notice) = b.resolve_constraint();
+    assert_eq!(constraint, Constraint::Off);
+    let notice = notice.unwrap();
+    assert!(
+        notice.contains("unconstrained") && !notice.contains('\n'),
+        "{notice}"
+    );
+    let probes = server.requests();
+    assert_eq!(probes, 3, "grammar, then both schema spellings");
+    ask_scene(&mut b, 1);
+    let seen = server.seen.lock().unwrap();
+    let body = &seen.last().unwrap().body;
+    assert!(body.get("grammar").is_none() && body.get("response_format").is_none());
+    assert_eq!(body["max_tokens"], 64);
+}
+
+#[test]
+fn a_batch_that_times_out_makes_later_cycles_ask_singles() {
+    let server = Server::start(|_, body| {
+        let reply = Reply::ok(honest(body, "t"));
+        if body["n"].as_u64() == Some(3) {
+            reply.after(Duration::from_secs(2))
+        } else {
+            reply
+        }
+    });
+    let mut b = backend(OpenAiConfig {
+        request_timeout: Some(Duration::from_millis(200)),
+        cycle_deadline: Some(Duration::from_secs(1)),
+        ..config(server.url())
+    });
+    let first = ask(&mut b, 3);
+    assert!(first.answers.iter().all(|a| a.text.is_err()));
+    assert_eq!(b.server_honours_n(), Some(false));
+    let hint = b.limit_hint(&LlmFault::Timeout).unwrap();
+    assert!(
+        hint.contains("--request-timeout") && hint.contains("as set"),
+        "{hint}"
+    );
+    let second = ask(&mut b, 3);
+    assert_eq!(texts(&second).len(), 3);
+    assert_eq!(server.n_values(), vec![3, 1, 1, 1]);
 }

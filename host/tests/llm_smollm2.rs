@@ -46,8 +46,8 @@ fn backend(url: String) -> OpenAiBackend {
     let config = OpenAiConfig {
         base_url: url,
         max_tokens: 128,
-        request_timeout: Duration::from_secs(60),
-        cycle_deadline: Duration::from_secs(120),
+        request_timeout: Some(Duration::from_secs(60)),
+        cycle_deadline: Some(Duration::from_secs(120)),
         ..OpenAiConfig::default()
     };
     OpenAiBackend::new(config).unwrap()

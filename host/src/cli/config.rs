@@ -272,7 +272,7 @@ mod tests {
         assert_eq!(c.synthetic.inject_from, Some(4));
         assert!(!c.synthetic_seed);
         assert_eq!(c.openai.model, "tiny");
-        assert_eq!(c.openai.cycle_deadline.as_secs_f64(), 2.5);
+        assert_eq!(c.openai.cycle_deadline.map(|d| d.as_secs_f64()), Some(2.5));
         assert_eq!(c.episode.llm.as_deref(), Some("http://127.0.0.1:9/v1"));
         assert_eq!(c.episode.scenario, Some(ScenarioArg::Merge));
         assert_eq!(c.episode.world_model, Some(WorldModelArg::Observation));

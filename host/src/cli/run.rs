@@ -15,6 +15,8 @@ use ctrail_core::sim::{RoadNetwork, World};
 use ctrail_host::episode::{EpisodeConfig, EpisodeLog, StepRecord, run_episode, spawn_world};
 use ctrail_host::llm::LlmBackend;
 use ctrail_host::llm::cache::CachedBackend;
+use ctrail_host::llm::constrain::ConstrainMode;
+use ctrail_host::llm::hints::LimitHints;
 use ctrail_host::llm::openai::{OpenAiBackend, OpenAiConfig};
 use ctrail_host::synthetic::SyntheticLlm;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -76,11 +78,22 @@ pub struct PlannerArgs {
     /// Keep LLM replies in this folder and replay them on later runs.
     #[arg(long)]
     pub cache: Option<PathBuf>,
-    /// Longest wait for one step's answers, seconds [default: 30 for
-    /// `run` with an HTTP LLM, 0.8 for `serve`].
+    /// Longest wait for one step's answers, seconds [default: for `run`
+    /// with an HTTP LLM, sized from the prompt's length, M and the longest
+    /// reply (docs/llm.md); 0.8 for `serve`].
     #[arg(long, value_parser = parse_seconds)]
     pub deadline: Option<Duration>,
-    /// Most tokens per reply [default: 256].
+    /// Longest one HTTP request to the LLM may take, seconds [default: the
+    /// step's deadline].
+    #[arg(long, value_parser = parse_seconds)]
+    pub request_timeout: Option<Duration>,
+    /// Constrained decoding for an HTTP LLM: `auto` probes the server once
+    /// and sends a GBNF grammar or a JSON schema if it takes one, else none
+    /// [default: auto].
+    #[arg(long, value_enum)]
+    pub constrain: Option<ConstrainMode>,
+    /// Most tokens per reply [default: 256; under a constraint, the
+    /// longest reply it allows].
     #[arg(long)]
     pub max_tokens: Option<u32>,
     /// LLM sampling temperature [default: 0.7].
@@ -202,8 +215,13 @@ pub fn openai_config(
     c.max_tokens = episode.max_tokens;
     c.temperature = episode.temperature;
     if let Some(deadline) = args.deadline {
-        c.cycle_deadline = deadline;
-        c.request_timeout = c.request_timeout.min(deadline);
+        c.cycle_deadline = Some(deadline);
+    }
+    if let Some(timeout) = args.request_timeout {
+        c.request_timeout = Some(timeout);
+    }
+    if let Some(mode) = args.constrain {
+        c.constrain = mode;
     }
     c
 }
@@ -256,7 +274,13 @@ pub fn backend(
         }
         Box::new(SyntheticLlm::new(c))
     } else if llm.starts_with("http://") || llm.starts_with("https://") {
-        Box::new(OpenAiBackend::new(openai_config(llm, args, file, episode))?)
+        let mut http = OpenAiBackend::new(openai_config(llm, args, file, episode))?;
+        // `auto` asks the server now, so the table's header, the cache's
+        // keys and the log name the constraint from the first step on.
+        if let (_, Some(notice)) = http.resolve_constraint() {
+            eprintln!("ctrail: {notice}");
+        }
+        Box::new(http)
     } else {
         return Err(CliError(format!(
             "--llm `{llm}`: give `synthetic` or the base URL of an OpenAI-compatible API \
@@ -423,10 +447,14 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message("waiting for the LLM");
-    let log = run_episode(&episode, backend.as_dyn(), |record| {
+    let mut llm = LimitHints::new(backend.as_dyn(), |hint| {
+        bar.suspend(|| eprintln!("ctrail: {hint}"));
+    });
+    let log = run_episode(&episode, &mut llm, |record| {
         bar.suspend(|| println!("{}", row(record)));
         bar.inc(1);
     });
+    drop(llm);
     bar.finish_and_clear();
     let log = log?;
     for line in summary(&log) {

@@ -141,6 +141,10 @@ impl<B: LlmBackend> LlmBackend for CachedBackend<B> {
         self.inner.name()
     }
 
+    fn limit_hint(&self, fault: &LlmFault) -> Option<String> {
+        self.inner.limit_hint(fault)
+    }
+
     fn query(&mut self, request: &LlmRequest<'_>) -> LlmCycle {
         let started = Instant::now();
         let model = self.inner.name();

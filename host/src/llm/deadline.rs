@@ -114,6 +114,16 @@ impl LlmBackend for DeadlineBackend {
         self.name.clone()
     }
 
+    fn limit_hint(&self, fault: &LlmFault) -> Option<String> {
+        (*fault == LlmFault::DeadlineMissed).then(|| {
+            format!(
+                "a cycle's answers were not in by the planner's deadline of {:.2} s; \
+                 raise it with --deadline SECONDS",
+                self.deadline.as_secs_f64()
+            )
+        })
+    }
+
     fn query(&mut self, request: &LlmRequest<'_>) -> LlmCycle {
         let start = Instant::now();
         self.ticket = self.ticket.wrapping_add(1);

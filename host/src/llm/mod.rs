@@ -4,6 +4,11 @@
 //!
 //! - [`LlmBackend`]: the one trait every backend implements.
 //! - [`openai`]: OpenAI-compatible chat completions over HTTP (rustls).
+//! - [`constrain`]: the grammar and JSON schema every reply to a prompt
+//!   must follow (constrained decoding).
+//! - [`probe`]: what a server accepts, asked once per URL.
+//! - [`limits`]: timeouts sized from the prompt when none is set;
+//!   [`hints`] says which one a timeout hit and how to raise it.
 //! - [`cache`]: an opt-in on-disk response cache around any backend.
 //! - [`deadline`]: any backend on a thread of its own, cut off at a
 //!   deadline, for a planner that must not wait.
@@ -13,8 +18,12 @@
 //! seen on the way, retried ones included, so a run log can count them.
 
 pub mod cache;
+pub mod constrain;
 pub mod deadline;
+pub mod hints;
+pub mod limits;
 pub mod openai;
+pub mod probe;
 
 use ctrail_core::observation::Observation;
 use serde::{Deserialize, Serialize};
@@ -168,6 +177,12 @@ pub trait LlmBackend {
 
     /// Samples `request.samples` answers to `request.prompt`.
     fn query(&mut self, request: &LlmRequest<'_>) -> LlmCycle;
+
+    /// For a timeout or a missed deadline of the last cycle: which limit it
+    /// hit, its value and how to raise it (one line), if the backend knows.
+    fn limit_hint(&self, _fault: &LlmFault) -> Option<String> {
+        None
+    }
 }
 
 impl<B: LlmBackend + ?Sized> LlmBackend for Box<B> {
@@ -177,5 +192,9 @@ impl<B: LlmBackend + ?Sized> LlmBackend for Box<B> {
 
     fn query(&mut self, request: &LlmRequest<'_>) -> LlmCycle {
         (**self).query(request)
+    }
+
+    fn limit_hint(&self, fault: &LlmFault) -> Option<String> {
+        (**self).limit_hint(fault)
     }
 }

@@ -7,10 +7,19 @@
 //! the backend sends every later cycle as `samples` concurrent `n = 1`
 //! requests from the start, which saves a round trip.
 //!
+//! With [`OpenAiConfig::constrain`] the replies are constrained
+//! ([`super::constrain`]): a GBNF grammar or a JSON schema generated from
+//! each prompt's observation goes with every request, and `max_tokens` is
+//! the longest reply it allows. `auto` probes the server once
+//! ([`super::probe`]), which also tells whether it honours `n`.
+//!
 //! Time is bounded twice: every request by [`OpenAiConfig::request_timeout`]
 //! ([`LlmFault::Timeout`]) and the whole cycle by
 //! [`OpenAiConfig::cycle_deadline`]: answers not in by then are
 //! [`LlmFault::DeadlineMissed`], and the call returns at the deadline.
+//! Either left unset is sized from the prompt's length ([`super::limits`]).
+//! A batched `n = M` request that fails on time makes the back-end ask
+//! `M` concurrent `n = 1` requests from then on.
 //! 429 and 5xx are retried with exponential back-off (honouring
 //! `Retry-After`) while the retry can still start before the deadline.
 //!
@@ -19,6 +28,9 @@
 //! redact it in `Debug`, neither has `Display`, and the header value is
 //! marked sensitive.
 
+use super::constrain::{ConstrainMode, Constraint, ReplyShape, SchemaField};
+use super::limits::CycleLimits;
+use super::probe::{self, Question};
 use super::{LlmAnswer, LlmBackend, LlmCycle, LlmFault, LlmRequest};
 use reqwest::header::{AUTHORIZATION, CONTENT_TYPE, HeaderMap, HeaderValue, RETRY_AFTER};
 use serde::{Deserialize, Serialize};
@@ -48,13 +60,17 @@ pub struct OpenAiConfig {
     /// Longest answer in tokens, used when the request asks for 0
     /// (default 256).
     pub max_tokens: u32,
-    /// Longest one HTTP request may take, body included (default 20 s).
-    #[serde(with = "secs")]
-    pub request_timeout: Duration,
+    /// Longest one HTTP request may take, body included; unset (the
+    /// default), the cycle's deadline.
+    #[serde(with = "opt_secs")]
+    pub request_timeout: Option<Duration>,
     /// Longest one cycle's query may take, all samples and retries
-    /// included (default 30 s).
-    #[serde(with = "secs")]
-    pub cycle_deadline: Duration,
+    /// included; unset (the default), sized from the prompt's length, `M`
+    /// and `max_tokens` ([`super::limits::sized`]).
+    #[serde(with = "opt_secs")]
+    pub cycle_deadline: Option<Duration>,
+    /// Which constraint to send (default `auto`).
+    pub constrain: ConstrainMode,
     /// Retries after the first attempt, on 429 and 5xx only (default 3).
     pub max_retries: u32,
     /// First back-off; it doubles at every retry (default 0.2 s).
@@ -69,8 +85,9 @@ impl Default for OpenAiConfig {
             model: "smollm2-135m-instruct".into(),
             temperature: 0.7,
             max_tokens: 256,
-            request_timeout: Duration::from_secs(20),
-            cycle_deadline: Duration::from_secs(30),
+            request_timeout: None,
+            cycle_deadline: None,
+            constrain: ConstrainMode::Auto,
             max_retries: 3,
             backoff_base: Duration::from_millis(200),
         }
@@ -115,6 +132,10 @@ pub struct OpenAiBackend {
     client: reqwest::Client,
     runtime: Option<tokio::runtime::Runtime>,
     honours_n: Option<bool>,
+    /// The constraint sent, once `auto` (or the schema's spelling) is known.
+    constraint: Option<Constraint>,
+    /// The limits of the last cycle.
+    last_limits: Option<CycleLimits>,
 }
 
 impl fmt::Debug for OpenAiBackend {
@@ -124,6 +145,7 @@ impl fmt::Debug for OpenAiBackend {
             .field("endpoint", &self.endpoint.as_str())
             .field("api_key", &self.auth.as_ref().map(|_| "<redacted>"))
             .field("honours_n", &self.honours_n)
+            .field("constraint", &self.constraint)
             .finish_non_exhaustive()
     }
 }
@@ -155,7 +177,12 @@ impl OpenAiBackend {
             None => None,
         };
         let client = reqwest::Client::builder()
-            .connect_timeout(config.request_timeout.min(Duration::from_secs(10)))
+            .connect_timeout(
+                config
+                    .request_timeout
+                    .unwrap_or(Duration::MAX)
+                    .min(Duration::from_secs(10)),
+            )
             .build()
             .map_err(|e| LlmFault::Setup(format!("HTTP client: {}", error_chain(&e))))?;
         // One worker keeps the connection pool's tasks running between
@@ -174,6 +201,8 @@ impl OpenAiBackend {
             client,
             runtime: Some(runtime),
             honours_n: None,
+            constraint: None,
+            last_limits: None,
         })
     }
 
@@ -195,7 +224,99 @@ impl OpenAiBackend {
     pub fn server_honours_n(&self) -> Option<bool> {
         self.honours_n
     }
+
+    /// The constraint the back-end sends, finding it out first if it must
+    /// (`auto` probes the server, `json-schema` the spelling it takes),
+    /// with a one-line notice when the answer is not what was asked for.
+    /// Called by the first query when not called before.
+    pub fn resolve_constraint(&mut self) -> (Constraint, Option<String>) {
+        if let Some(c) = self.constraint {
+            return (c, None);
+        }
+        let question = match self.config.constrain {
+            ConstrainMode::Off => return self.settle(Constraint::Off, None),
+            ConstrainMode::Grammar => return self.settle(Constraint::Grammar, None),
+            ConstrainMode::Auto => Question::Any,
+            ConstrainMode::JsonSchema => Question::Schema,
+        };
+        let Some(runtime) = self.runtime.as_ref() else {
+            return (Constraint::Off, None);
+        };
+        if tokio::runtime::Handle::try_current().is_ok() {
+            return (Constraint::Off, None);
+        }
+        let target = probe::Target {
+            client: &self.client,
+            endpoint: &self.endpoint,
+            auth: self.auth.as_ref(),
+            model: &self.config.model,
+            timeout: self
+                .config
+                .request_timeout
+                .or(self.config.cycle_deadline)
+                .unwrap_or(PROBE_TIMEOUT)
+                .min(PROBE_TIMEOUT),
+        };
+        let url = &self.config.base_url;
+        match runtime.block_on(probe::capabilities(&target, question)) {
+            Err(fault) => {
+                // Not settled: the next back-end (or `resolve`) asks again.
+                let notice = format!(
+                    "--constrain {}: could not probe {url} ({fault}); this cycle is unconstrained",
+                    self.config.constrain.name()
+                );
+                (Constraint::Off, Some(notice))
+            }
+            Ok(found) => {
+                if found.honours_n.is_some() {
+                    self.honours_n = found.honours_n;
+                }
+                match (self.config.constrain, found) {
+                    (ConstrainMode::Auto, f) if f.grammar => self.settle(Constraint::Grammar, None),
+                    (
+                        _,
+                        probe::Capabilities {
+                            schema: Some(field),
+                            ..
+                        },
+                    ) => self.settle(Constraint::JsonSchema(field), None),
+                    (ConstrainMode::JsonSchema, _) => self.settle(
+                        Constraint::JsonSchema(SchemaField::JsonSchema),
+                        Some(format!(
+                            "--constrain json-schema: {url} applied no JSON schema to a probe; \
+                             sending OpenAI's response_format anyway"
+                        )),
+                    ),
+                    _ => self.settle(
+                        Constraint::Off,
+                        Some(format!(
+                            "--constrain auto: {url} takes neither a GBNF grammar nor a JSON \
+                             schema; replies are unconstrained (--constrain off)"
+                        )),
+                    ),
+                }
+            }
+        }
+    }
+
+    fn settle(
+        &mut self,
+        constraint: Constraint,
+        notice: Option<String>,
+    ) -> (Constraint, Option<String>) {
+        self.constraint = Some(constraint);
+        (constraint, notice)
+    }
+
+    /// The limits the last cycle ran under.
+    #[must_use]
+    pub fn last_limits(&self) -> Option<CycleLimits> {
+        self.last_limits
+    }
 }
+
+/// Longest a probe request may take.
+const PROBE_TIMEOUT: Duration = Duration::from_secs(60);
 
 impl Drop for OpenAiBackend {
     fn drop(&mut self) {
@@ -209,7 +330,33 @@ impl Drop for OpenAiBackend {
 
 impl LlmBackend for OpenAiBackend {
     fn name(&self) -> String {
-        format!("openai:{}@{}", self.config.model, self.config.base_url)
+        let constraint = match self.constraint {
+            Some(c) => c.name(),
+            None => self.config.constrain.name(),
+        };
+        format!(
+            "openai:{}@{} constrain={constraint}",
+            self.config.model, self.config.base_url
+        )
+    }
+
+    fn limit_hint(&self, fault: &LlmFault) -> Option<String> {
+        let limits = self.last_limits?;
+        match fault {
+            LlmFault::Timeout => Some(format!(
+                "an LLM request hit its timeout of {:.0} s ({}); raise it with \
+                 --request-timeout SECONDS (or request_timeout under [openai] in the --config file)",
+                limits.request_timeout.as_secs_f64(),
+                limits.request_source.describe()
+            )),
+            LlmFault::DeadlineMissed => Some(format!(
+                "a step's answers were not all in by the cycle deadline of {:.0} s ({}); raise it \
+                 with --deadline SECONDS (or cycle_deadline under [openai] in the --config file)",
+                limits.cycle_deadline.as_secs_f64(),
+                limits.deadline_source.describe()
+            )),
+            _ => None,
+        }
     }
 
     fn query(&mut self, request: &LlmRequest<'_>) -> LlmCycle {
@@ -234,18 +381,37 @@ impl LlmBackend for OpenAiBackend {
                 "query called from inside a tokio runtime".into(),
             ));
         }
+        if self.runtime.is_none() {
+            return fail_all(LlmFault::Setup("no runtime".into()));
+        }
+        let constraint = match self.constraint {
+            Some(c) => c,
+            None => {
+                let (c, notice) = self.resolve_constraint();
+                if let Some(notice) = notice {
+                    eprintln!("ctrail: {notice}");
+                }
+                c
+            }
+        };
         let Some(runtime) = self.runtime.as_ref() else {
             return fail_all(LlmFault::Setup("no runtime".into()));
+        };
+        let shape = ReplyShape::of(request.observation);
+        let grammar = (constraint == Constraint::Grammar).then(|| shape.gbnf());
+        let response_format = match constraint {
+            Constraint::JsonSchema(field) => Some(field.response_format(&shape.json_schema())),
+            _ => None,
         };
         let temperature = if request.temperature.is_finite() && request.temperature >= 0.0 {
             request.temperature
         } else {
             self.config.temperature
         };
-        let max_tokens = if request.max_tokens == 0 {
-            self.config.max_tokens
-        } else {
-            request.max_tokens
+        let max_tokens = match shape.max_tokens(constraint) {
+            Some(longest) => longest,
+            None if request.max_tokens == 0 => self.config.max_tokens,
+            None => request.max_tokens,
         };
         let body = |n: usize| {
             serde_json::to_vec(&ChatRequest {
@@ -257,6 +423,8 @@ impl LlmBackend for OpenAiBackend {
                 n,
                 temperature,
                 max_tokens,
+                grammar: grammar.as_deref(),
+                response_format: response_format.as_ref(),
             })
             .map_err(|e| LlmFault::Setup(format!("request body: {e}")))
         };
@@ -264,16 +432,24 @@ impl LlmBackend for OpenAiBackend {
             (Ok(b), Ok(s)) => (b, s),
             (Err(fault), _) | (_, Err(fault)) => return fail_all(fault),
         };
+        let limits = CycleLimits::resolve(
+            self.config.request_timeout,
+            self.config.cycle_deadline,
+            request.prompt.len(),
+            samples,
+            max_tokens,
+        );
+        self.last_limits = Some(limits);
         // A deadline too far to represent is no deadline.
         let deadline = started
-            .checked_add(self.config.cycle_deadline)
+            .checked_add(limits.cycle_deadline)
             .or_else(|| started.checked_add(Duration::from_secs(86_400 * 365)))
             .unwrap_or(started);
         let shared = Arc::new(Shared {
             client: self.client.clone(),
             endpoint: self.endpoint.clone(),
             auth: self.auth.clone(),
-            request_timeout: self.config.request_timeout,
+            request_timeout: limits.request_timeout,
             max_retries: self.config.max_retries,
             backoff_base: self.config.backoff_base,
             deadline,
@@ -333,6 +509,10 @@ struct ChatRequest<'a> {
     n: usize,
     temperature: f32,
     max_tokens: u32,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    grammar: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    response_format: Option<&'a serde_json::Value>,
 }
 
 #[derive(Serialize)]
@@ -500,6 +680,11 @@ async fn run_cycle(shared: Arc<Shared>, plan: Plan) -> (Vec<Option<LlmAnswer>>, 
                 }
             }
             (Job::Batch, Err(fault)) => {
+                if matches!(fault, LlmFault::Timeout | LlmFault::DeadlineMissed) {
+                    // Nothing was learned of `n`; `n = 1` requests work on
+                    // every server, so ask that way from now on.
+                    learned = Some(false);
+                }
                 for slot in &mut slots {
                     *slot = Some(LlmAnswer::failed(
                         fault.clone(),
@@ -523,6 +708,9 @@ async fn run_cycle(shared: Arc<Shared>, plan: Plan) -> (Vec<Option<LlmAnswer>>, 
         }
     }
     tasks.abort_all();
+    if learned.is_none() && pending.values().any(|p| matches!(p.job, Job::Batch)) {
+        learned = Some(false);
+    }
     // What is still pending missed the deadline; say how long it waited.
     let now = Instant::now();
     for missed in pending.values() {
@@ -698,6 +886,35 @@ fn error_chain(error: &dyn std::error::Error) -> String {
     text
 }
 
+/// Optional durations as seconds (a float) in configuration files.
+mod opt_secs {
+    use serde::{Deserialize, Deserializer, Serializer, de::Error};
+    use std::time::Duration;
+
+    // serde's `with` hands the field by reference.
+    #[allow(clippy::ref_option)]
+    pub fn serialize<S: Serializer>(
+        value: &Option<Duration>,
+        serializer: S,
+    ) -> Result<S::Ok, S::Error> {
+        match value {
+            Some(d) => serializer.serialize_some(&d.as_secs_f64()),
+            None => serializer.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        deserializer: D,
+    ) -> Result<Option<Duration>, D::Error> {
+        match Option::<f64>::deserialize(deserializer)? {
+            Some(seconds) => Duration::try_from_secs_f64(seconds)
+                .map(Some)
+                .map_err(D::Error::custom),
+            None => Ok(None),
+        }
+    }
+}
+
 /// Durations as seconds (a float) in configuration files.
 mod secs {
     use serde::{Deserialize, Deserializer, Serializer, de::Error};
@@ -780,7 +997,11 @@ mod tests {
     fn the_config_reads_durations_as_seconds() {
         let config: OpenAiConfig =
             serde_json::from_str(r#"{"cycle_deadline": 1.5, "model": "m"}"#).unwrap();
-        assert_eq!(config.cycle_deadline, Duration::from_millis(1500));
+        assert_eq!(config.cycle_deadline, Some(Duration::from_millis(1500)));
+        assert_eq!(config.request_timeout, None);
+        assert_eq!(config.constrain, ConstrainMode::Auto);
+        let off: OpenAiConfig = serde_json::from_str(r#"{"constrain": "json-schema"}"#).unwrap();
+        assert_eq!(off.constrain, ConstrainMode::JsonSchema);
         assert_eq!(config.temperature, 0.7);
         assert!(serde_json::from_str::<OpenAiConfig>(r#"{"cycle_deadline": -1}"#).is_err());
     }
