@@ -1,8 +1,11 @@
-//! End to end with a real LLM: `ctrail run --llm URL` against SmolLM2-135M
-//! served by llama.cpp on 127.0.0.1 (`.ci/llm-server.sh start`, which CI
-//! runs). Real replies must be parsed, their errors classified, trust
-//! computed and a plan made at every step. A 135M model plans badly; trust
-//! is what must catch it.
+//! End to end with a real LLM: the README's `ctrail run --llm URL` against
+//! SmolLM2-135M served by llama.cpp on 127.0.0.1 (`.ci/llm-server.sh
+//! start`, which CI runs), with its defaults: `--constrain auto` (the
+//! server takes a GBNF grammar) and limits sized from the prompt. Every
+//! step must finish without a timeout, every reply must come back in the
+//! constrained shape (a legal action and at least one valid pair), and
+//! trust and a plan must be computed at every step. A 135M model's
+//! relations are near chance; trust is what must catch it.
 
 // Harness helpers outside #[test] fns: a malformed log should fail loudly.
 #![allow(
@@ -56,28 +59,8 @@ fn ctrail_run_against_smollm2_parses_classifies_and_plans_every_step() {
     let Some(url) = common::llm_url() else { return };
     let out = std::env::temp_dir().join(format!("ctrail-e2e-{}", std::process::id()));
     std::fs::create_dir_all(&out).unwrap();
-    // llama.cpp's server answers one request at a time: M = 5 queued
-    // requests need a per-request timeout as long as the cycle's deadline.
-    let config = out.join("ctrail.toml");
-    std::fs::write(
-        &config,
-        "[openai]\nrequest_timeout = 150.0\ncycle_deadline = 150.0\n",
-    )
-    .unwrap();
     let status = Command::new(env!("CARGO_BIN_EXE_ctrail"))
-        .args([
-            "run",
-            "--llm",
-            &url,
-            "--steps",
-            &STEPS.to_string(),
-            "--samples",
-            "5",
-            "--max-tokens",
-            "64",
-        ])
-        .arg("--config")
-        .arg(&config)
+        .args(["run", "--llm", &url, "--steps", &STEPS.to_string()])
         .arg("--out")
         .arg(&out)
         .status()
@@ -85,6 +68,8 @@ fn ctrail_run_against_smollm2_parses_classifies_and_plans_every_step() {
     assert!(status.success());
     let log: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let backend = log["backend"].as_str().unwrap();
+    assert!(backend.ends_with("constrain=grammar"), "{backend}");
     let steps = log["steps"].as_array().unwrap();
     assert!(!steps.is_empty() && steps.len() <= STEPS);
     let mut tally: BTreeMap<String, usize> = BTreeMap::new();
@@ -98,6 +83,14 @@ fn ctrail_run_against_smollm2_parses_classifies_and_plans_every_step() {
                 *tally.entry(class).or_default() += 1;
             }
         }
+        for fault in step["faults"].as_array().unwrap() {
+            let kind = fault["kind"].as_str().unwrap_or("?");
+            assert!(
+                kind != "timeout" && kind != "deadline_missed",
+                "step {}: {kind} under the sized limits",
+                step["step"]
+            );
+        }
         let c_t = step["trust"]["c_t"].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&c_t), "C_t {c_t}");
         assert!(step["plan"]["action"].is_string(), "a plan at every step");
@@ -108,5 +101,12 @@ fn ctrail_run_against_smollm2_parses_classifies_and_plans_every_step() {
         steps.len()
     );
     assert!(texts > 0, "the server gave no reply text at all");
+    // The grammar admits only a legal action and valid, distinct pairs.
+    let replies = 5 * steps.len();
+    let clean = tally.get("clean").copied().unwrap_or(0);
+    assert!(
+        clean * 100 >= replies * 95,
+        "{clean} of {replies} replies clean under the grammar: {tally:?}"
+    );
     std::fs::remove_dir_all(&out).ok();
 }

@@ -9,6 +9,7 @@
 //! - [`probe`]: what a server accepts, asked once per URL.
 //! - [`limits`]: timeouts sized from the prompt when none is set;
 //!   [`hints`] says which one a timeout hit and how to raise it.
+//! - [`quality`]: clean share and raw and trusted RPA of a cycle's answers.
 //! - [`cache`]: an opt-in on-disk response cache around any backend.
 //! - [`deadline`]: any backend on a thread of its own, cut off at a
 //!   deadline, for a planner that must not wait.
@@ -24,6 +25,7 @@ pub mod hints;
 pub mod limits;
 pub mod openai;
 pub mod probe;
+pub mod quality;
 
 use ctrail_core::observation::Observation;
 use serde::{Deserialize, Serialize};

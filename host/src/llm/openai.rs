@@ -260,12 +260,13 @@ impl OpenAiBackend {
         let url = &self.config.base_url;
         match runtime.block_on(probe::capabilities(&target, question)) {
             Err(fault) => {
-                // Not settled: the next back-end (or `resolve`) asks again.
+                // Settled for this back-end only: the process's cache keeps
+                // no answer, so the next back-end asks again.
                 let notice = format!(
-                    "--constrain {}: could not probe {url} ({fault}); this cycle is unconstrained",
+                    "--constrain {}: could not probe {url} ({fault}); replies are unconstrained",
                     self.config.constrain.name()
                 );
-                (Constraint::Off, Some(notice))
+                self.settle(Constraint::Off, Some(notice))
             }
             Ok(found) => {
                 if found.honours_n.is_some() {
