@@ -13,6 +13,8 @@
 //! The ignored survey takes `CTRAIL_LLM_REPLIES` replies (default 50) and
 //! prints the latency and how the replies fell into parse outcomes; with
 //! `CTRAIL_LLM_DUMP=FILE` it also writes every reply and its outcome as JSON.
+//! `CTRAIL_LLM_CONSTRAIN=off|grammar|json-schema` sets the constraint
+//! (default `auto`).
 
 // Test code: a failed unwrap or index is a failed test (clippy.toml allows
 // these in `#[test]` functions only, not in their helpers).
@@ -24,6 +26,7 @@ use ctrail_core::observation::Observation;
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
 use ctrail_core::relation::RelationConfig;
 use ctrail_core::{Relation, VehicleId};
+use ctrail_host::llm::constrain::ConstrainMode;
 use ctrail_host::llm::openai::{OpenAiBackend, OpenAiConfig};
 use ctrail_host::llm::{LlmAnswer, LlmBackend, LlmRequest};
 use ctrail_host::prompt::{commonsense_prompt, paper_example};
@@ -40,6 +43,17 @@ fn prompt() -> String {
     commonsense_prompt(&paper_example(), &RelationConfig::default())
 }
 
+/// `CTRAIL_LLM_CONSTRAIN` (`auto`, the default, `grammar`, `json-schema`
+/// or `off`): the constraint the survey runs under.
+fn constrain() -> ConstrainMode {
+    match std::env::var("CTRAIL_LLM_CONSTRAIN").as_deref() {
+        Ok("off") => ConstrainMode::Off,
+        Ok("grammar") => ConstrainMode::Grammar,
+        Ok("json-schema") => ConstrainMode::JsonSchema,
+        _ => ConstrainMode::Auto,
+    }
+}
+
 fn backend(url: String) -> OpenAiBackend {
     // llama-cpp-python answers one request at a time: M queued requests of
     // up to 128 tokens at ~30 tokens/s need a generous deadline.
@@ -48,6 +62,7 @@ fn backend(url: String) -> OpenAiBackend {
         max_tokens: 128,
         request_timeout: Some(Duration::from_secs(60)),
         cycle_deadline: Some(Duration::from_secs(120)),
+        constrain: constrain(),
         ..OpenAiConfig::default()
     };
     OpenAiBackend::new(config).unwrap()
@@ -224,6 +239,12 @@ fn smollm2_parse_outcomes_survey() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(50);
     let mut backend = backend(url);
+    let (constraint, notice) = backend.resolve_constraint();
+    println!(
+        "constraint {} {}",
+        constraint.name(),
+        notice.unwrap_or_default()
+    );
     let observation = paper_example();
     let prompt = prompt();
 
