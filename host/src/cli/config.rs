@@ -17,6 +17,7 @@
 use super::{CliError, ScenarioArg, WorldModelArg};
 use ctrail_core::Config;
 use ctrail_core::config::Profile;
+use ctrail_host::llm::constrain::ConstrainMode;
 use ctrail_host::llm::openai::OpenAiConfig;
 use ctrail_host::synthetic::SyntheticConfig;
 use serde::Deserialize;
@@ -91,10 +92,12 @@ impl FileConfig {
     /// No file: `profile`'s defaults everywhere.
     #[must_use]
     pub fn for_profile(profile: Profile) -> Self {
-        FileConfig {
+        let mut file = FileConfig {
             core: Config::for_profile(profile),
             ..FileConfig::default()
-        }
+        };
+        file.openai.constrain = ConstrainMode::for_profile(profile);
+        file
     }
 }
 
@@ -135,6 +138,10 @@ pub fn parse(text: &str, profile: Option<Profile>) -> Result<FileConfig, CliErro
         .is_some_and(|t| t.contains_key("seed"));
     let synthetic = section(synthetic_table, "synthetic", &mut unknown)?;
     let openai_table = table.remove("openai");
+    let constrain_set = openai_table
+        .as_ref()
+        .and_then(toml::Value::as_table)
+        .is_some_and(|t| t.contains_key("constrain"));
     if openai_table
         .as_ref()
         .and_then(toml::Value::as_table)
@@ -144,7 +151,10 @@ pub fn parse(text: &str, profile: Option<Profile>) -> Result<FileConfig, CliErro
             "[openai] base_url: give the URL as `--llm URL` or `[episode] llm = \"URL\"`".into(),
         ));
     }
-    let openai = section(openai_table, "openai", &mut unknown)?;
+    let mut openai: OpenAiConfig = section(openai_table, "openai", &mut unknown)?;
+    if !constrain_set {
+        openai.constrain = ConstrainMode::for_profile(profile);
+    }
     let episode = section(table.remove("episode"), "episode", &mut unknown)?;
     let mut base = match toml::Value::try_from(Config::for_profile(profile)) {
         Ok(toml::Value::Table(t)) => t,
@@ -236,6 +246,20 @@ mod tests {
         assert_eq!(c.core.policy.prior, paper.policy.prior);
         assert!(parse("profile = \"spec\"\n", None).is_err());
         assert!(parse("profile = 1\n", None).is_err());
+    }
+
+    #[test]
+    fn the_profile_picks_the_constraint_unless_the_file_does() {
+        let paper = parse("profile = \"paper\"\n", None).unwrap();
+        assert_eq!(paper.openai.constrain, ConstrainMode::Off);
+        assert_eq!(
+            FileConfig::for_profile(Profile::Paper).openai.constrain,
+            ConstrainMode::Off
+        );
+        let ctrail = parse("", Some(Profile::Ctrail)).unwrap();
+        assert_eq!(ctrail.openai.constrain, ConstrainMode::Auto);
+        let set = parse("[openai]\nconstrain = \"grammar\"\n", Some(Profile::Paper)).unwrap();
+        assert_eq!(set.openai.constrain, ConstrainMode::Grammar);
     }
 
     #[test]

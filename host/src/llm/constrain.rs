@@ -17,6 +17,7 @@
 //! then the parser's `conflicting_relation` or a harmless duplicate.
 
 use crate::prompt::offered_actions;
+use ctrail_core::config::Profile;
 use ctrail_core::observation::Observation;
 use ctrail_core::{Action, Relation, VehicleId};
 use serde::{Deserialize, Serialize};
@@ -42,6 +43,16 @@ pub enum ConstrainMode {
 }
 
 impl ConstrainMode {
+    /// The default of a profile: `auto` for `ctrail`, `off` (the paper's
+    /// unconstrained prompt) for `paper`.
+    #[must_use]
+    pub const fn for_profile(profile: Profile) -> Self {
+        match profile {
+            Profile::Ctrail => ConstrainMode::Auto,
+            Profile::Paper => ConstrainMode::Off,
+        }
+    }
+
     /// The name used on the command line and in logs.
     #[must_use]
     pub const fn name(self) -> &'static str {
