@@ -6,7 +6,8 @@
 #![allow(clippy::unwrap_used, clippy::indexing_slicing, clippy::panic)]
 
 use ctrail_host::dataset::{
-    self, DatasetError, DatasetKind, Layout, LoadPolicy, Recording, VehicleClass,
+    self, DatasetError, DatasetKind, Layout, LoadPolicy, MAX_KEPT_ROW_ERRORS, Recording,
+    RecordingFiles, Source, VehicleClass,
 };
 use std::f32::consts::PI;
 use std::fs;
@@ -233,8 +234,119 @@ fn a_broken_round_meta_row_leaves_its_track_out_and_says_so() {
         .filter(|e| e.why.contains("track 1 has no row"))
         .count();
     assert_eq!(r.skipped[0].column, Some("width"));
-    assert!(t1_rows > 400, "{t1_rows}");
-    assert_eq!(r.skipped.len(), t1_rows + 1);
+    // Only the first few hundred are kept; every one is counted.
+    assert_eq!(
+        (r.skipped.len(), t1_rows),
+        (MAX_KEPT_ROW_ERRORS, MAX_KEPT_ROW_ERRORS - 1)
+    );
+    let track_1_rows = fs::read_to_string(file(kind, &dir, "tracks"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.starts_with("0,1,"))
+        .count();
+    assert!(track_1_rows > 400, "{track_1_rows}");
+    assert_eq!(r.skipped_count, track_1_rows as u64 + 1);
+}
+
+/// Issue 15, defect 4: a row with 3.4e38 in `x` and `width` passed the row
+/// checks, overflowed the centre to infinity and killed a whole replay with
+/// no file:line. Numbers are held to physical ranges now: the row is left
+/// out, named.
+#[test]
+fn a_row_of_huge_finite_numbers_is_left_out_with_its_line() {
+    let kind = DatasetKind::HighD;
+    let dir = copy(kind, "huge");
+    let tracks = file(kind, &dir, "tracks");
+    edit_line(&tracks, 3, |l| {
+        let mut fields: Vec<&str> = l.split(',').collect();
+        fields[2] = "3.4e38"; // x
+        fields[4] = "3.4e38"; // width
+        fields.join(",")
+    });
+    let r = load(kind, &dir, LoadPolicy::SkipBrokenRows).unwrap();
+    assert_eq!(r.skipped_count, 1);
+    let e = &r.skipped[0];
+    assert_eq!((e.line, e.column), (3, Some("x")));
+    assert!(
+        e.to_string()
+            .ends_with("01_tracks.csv:3: column x: 340000000000000000000000000000000000000 is outside [-100000, 100000]"),
+        "{e}"
+    );
+    for t in &r.tracks {
+        assert!(t.states.iter().all(|s| s.x.is_finite() && s.x.abs() < 1e4));
+    }
+    // Each physical quantity has its range.
+    for (column, value) in [(6, "150"), (8, "-1e4"), (5, "80")] {
+        let dir = copy(kind, &format!("huge-{column}"));
+        let tracks = file(kind, &dir, "tracks");
+        edit_line(&tracks, 2, |l| {
+            let mut fields: Vec<&str> = l.split(',').collect();
+            fields[column] = value;
+            fields.join(",")
+        });
+        let r = load(kind, &dir, LoadPolicy::SkipBrokenRows).unwrap();
+        assert_eq!((r.skipped_count, r.skipped[0].line), (1, 2), "{value}");
+    }
+}
+
+/// Issue 15, defect 4: 50 MB of CSV-like garbage took 427 MB, every broken
+/// row kept with its error. Beyond the first few hundred they are counted.
+#[test]
+fn broken_rows_beyond_the_first_few_hundred_are_counted_not_kept() {
+    let kind = DatasetKind::HighD;
+    let dir = copy(kind, "garbage");
+    let tracks = file(kind, &dir, "tracks");
+    let mut text = fs::read_to_string(&tracks).unwrap();
+    let garbage = 20_000;
+    for k in 0..garbage {
+        text.push_str(&format!("{k},garbage,{k};{k}\n"));
+    }
+    fs::write(&tracks, text).unwrap();
+    let r = load(kind, &dir, LoadPolicy::SkipBrokenRows).unwrap();
+    assert_eq!(r.skipped_count, garbage);
+    assert_eq!(r.skipped.len(), MAX_KEPT_ROW_ERRORS);
+    let plain = load(kind, &samples(kind), LoadPolicy::Strict).unwrap();
+    assert_eq!(r.tracks, plain.tracks, "the good rows are all there");
+}
+
+/// Issue 15, defect 4: a frame rate of 1e-30 was accepted.
+#[test]
+fn a_frame_rate_outside_what_a_camera_records_is_refused() {
+    for (rate, ok) in [
+        ("1e-30", false),
+        ("0.5", false),
+        ("2000", false),
+        ("25", true),
+    ] {
+        let dir = copy(DatasetKind::RounD, &format!("rate-{rate}"));
+        edit_line(&file(DatasetKind::RounD, &dir, "recordingMeta"), 2, |l| {
+            l.replacen(",25,", &format!(",{rate},"), 1)
+        });
+        match load(DatasetKind::RounD, &dir, LoadPolicy::Strict) {
+            Ok(r) => assert!(ok, "{rate}: {}", r.frame_rate),
+            Err(e @ DatasetError::Meta { .. }) => {
+                assert!(!ok && e.to_string().contains("frameRate"), "{rate}: {e}");
+            }
+            Err(e) => panic!("{rate}: {e}"),
+        }
+    }
+}
+
+#[test]
+fn a_recording_reads_from_memory_as_from_its_files() {
+    let kind = DatasetKind::HighD;
+    let dir = samples(kind);
+    let bytes = |suffix: &str| fs::read(file(kind, &dir, suffix)).unwrap();
+    let (meta, tracks_meta, tracks) =
+        (bytes("recordingMeta"), bytes("tracksMeta"), bytes("tracks"));
+    let files = RecordingFiles {
+        recording_meta: Source::bytes("meta", &meta),
+        tracks_meta: Source::bytes("tracksMeta", &tracks_meta),
+        tracks: Source::bytes("tracks", &tracks),
+    };
+    let from_memory = dataset::read(kind, files, 1, LoadPolicy::Strict).unwrap();
+    let from_files = load(kind, &dir, LoadPolicy::Strict).unwrap();
+    assert_eq!(from_memory, from_files);
 }
 
 #[test]

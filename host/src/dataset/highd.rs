@@ -15,25 +15,27 @@
 
 use super::table::Table;
 use super::{
-    DatasetError, DatasetKind, Layout, LoadPolicy, Recording, Skipped, TrackMeta, TrackState,
-    VehicleClass, assemble_tracks, read_track_states, read_tracks_meta, recording_basics,
-    recording_file,
+    DatasetError, DatasetKind, Layout, LoadPolicy, Quantity, Recording, RecordingFiles, Skipped,
+    Source, TrackMeta, TrackState, VehicleClass, assemble_tracks, read_track_states,
+    read_tracks_meta, recording_basics,
 };
 use std::collections::BTreeMap;
 use std::f32::consts::PI;
-use std::path::Path;
 
-/// Loads highD recording `id` from `dir`.
+/// Reads highD recording `id` from its files.
 ///
 /// # Errors
 /// See [`super::load`].
-pub fn load(dir: &Path, id: u32, policy: LoadPolicy) -> Result<Recording, DatasetError> {
+pub fn read(
+    files: RecordingFiles<'_>,
+    id: u32,
+    policy: LoadPolicy,
+) -> Result<Recording, DatasetError> {
     let mut skipped = Skipped::new(policy);
-    let (frame_rate, location, speed_limit, layout) =
-        recording_meta(&recording_file(dir, id, "recordingMeta"))?;
-    let meta = tracks_meta(&recording_file(dir, id, "tracksMeta"), &mut skipped)?;
-    let path = recording_file(dir, id, "tracks");
-    let states = track_states(&path, &meta, &mut skipped)?;
+    let (frame_rate, location, speed_limit, layout) = recording_meta(files.recording_meta)?;
+    let meta = tracks_meta(files.tracks_meta, &mut skipped)?;
+    let path = files.tracks.path.clone();
+    let states = track_states(files.tracks, &meta, &mut skipped)?;
     let tracks = assemble_tracks(&path, states, &meta, &mut skipped)?;
     Ok(Recording {
         kind: DatasetKind::HighD,
@@ -44,11 +46,12 @@ pub fn load(dir: &Path, id: u32, policy: LoadPolicy) -> Result<Recording, Datase
         layout,
         tracks,
         skipped: skipped.rows,
+        skipped_count: skipped.count,
     })
 }
 
-fn recording_meta(path: &Path) -> Result<(f32, u32, Option<f32>, Layout), DatasetError> {
-    let mut t = Table::open(path)?;
+fn recording_meta(source: Source<'_>) -> Result<(f32, u32, Option<f32>, Layout), DatasetError> {
+    let mut t = Table::open(source)?;
     let columns = [
         t.column("frameRate")?,
         t.column("locationId")?,
@@ -68,7 +71,7 @@ fn recording_meta(path: &Path) -> Result<(f32, u32, Option<f32>, Layout), Datase
                 v.trim()
                     .parse::<f32>()
                     .ok()
-                    .filter(|v| v.is_finite())
+                    .filter(|v| v.is_finite() && v.abs() <= super::MAX_ABS_POSITION)
                     .ok_or(v)
             })
             .collect();
@@ -94,10 +97,10 @@ fn recording_meta(path: &Path) -> Result<(f32, u32, Option<f32>, Layout), Datase
 }
 
 fn tracks_meta(
-    path: &Path,
+    source: Source<'_>,
     skipped: &mut Skipped,
 ) -> Result<BTreeMap<u32, TrackMeta>, DatasetError> {
-    let mut t = Table::open(path)?;
+    let mut t = Table::open(source)?;
     let [id, width, height, class, direction] = [
         t.column("id")?,
         t.column("width")?,
@@ -106,8 +109,8 @@ fn tracks_meta(
         t.column("drivingDirection")?,
     ];
     read_tracks_meta(&mut t, id, skipped, |row| {
-        let length = row.number(width)?;
-        let breadth = row.number(height)?;
+        let length = row.quantity(width, Quantity::Size)?;
+        let breadth = row.quantity(height, Quantity::Size)?;
         let dir = row.integer(direction)?;
         let dir = u8::try_from(dir)
             .ok()
@@ -126,11 +129,11 @@ fn tracks_meta(
 }
 
 fn track_states(
-    path: &Path,
+    source: Source<'_>,
     meta: &BTreeMap<u32, TrackMeta>,
     skipped: &mut Skipped,
 ) -> Result<Vec<(u32, u64, TrackState)>, DatasetError> {
-    let mut t = Table::open(path)?;
+    let mut t = Table::open(source)?;
     let [frame, id, x, y, width, height] = [
         t.column("frame")?,
         t.column("id")?,
@@ -148,7 +151,10 @@ fn track_states(
     ];
     read_track_states(&mut t, skipped, |row| {
         let key = row.index(id)?;
-        let (vx, vy) = (row.number(vx)?, row.number(vy)?);
+        let (vx, vy) = (
+            row.quantity(vx, Quantity::Velocity)?,
+            row.quantity(vy, Quantity::Velocity)?,
+        );
         let lane_id = row.integer(lane)?;
         let lane_id = i32::try_from(lane_id)
             .map_err(|_| row.error(Some(lane), format!("{lane_id} is out of range")))?;
@@ -164,13 +170,13 @@ fn track_states(
         };
         let state = TrackState {
             frame: row.index(frame)?,
-            x: row.number(x)? + row.number(width)? / 2.0,
-            y: row.number(y)? + row.number(height)? / 2.0,
+            x: row.quantity(x, Quantity::Position)? + row.quantity(width, Quantity::Size)? / 2.0,
+            y: row.quantity(y, Quantity::Position)? + row.quantity(height, Quantity::Size)? / 2.0,
             heading,
             vx,
             vy,
-            ax: row.number(ax)?,
-            ay: row.number(ay)?,
+            ax: row.quantity(ax, Quantity::Acceleration)?,
+            ay: row.quantity(ay, Quantity::Acceleration)?,
             lane_id: Some(lane_id),
         };
         Ok((key, state))

@@ -10,19 +10,45 @@
 //! `NN_tracksMeta.csv` and `NN_recordingMeta.csv`. A missing file or
 //! column is a [`DatasetError`]. A broken row (a field that is not a finite
 //! number, a wrong field count, a repeated frame, a track without its meta
-//! row) is a [`RowError`] naming file, line, column and why: under
-//! [`LoadPolicy::Strict`] the first one fails the load; under
-//! [`LoadPolicy::SkipBrokenRows`] (the default) the row is left out and
-//! kept in [`Recording::skipped`], so nothing is dropped unseen.
+//! row, a number outside its physical range) is a [`RowError`] naming
+//! file, line, column and why: under [`LoadPolicy::Strict`] the first one
+//! fails the load; under [`LoadPolicy::SkipBrokenRows`] (the default) the
+//! row is left out and counted in [`Recording::skipped_count`], the first
+//! [`MAX_KEPT_ROW_ERRORS`] of them kept in [`Recording::skipped`], so
+//! nothing is dropped unseen and a file of garbage costs no more memory
+//! than its good rows.
+//!
+//! Physical ranges of a row (the planner's, [`ctrail_core::validate`]):
+//! positions within ±10⁵ m, velocities within ±100 m/s, accelerations
+//! within ±[`MAX_ROW_ACCEL`], sizes in [0, [`MAX_VEHICLE_SIZE`]] m; of a recording:
+//! a frame rate in [`FRAME_RATE_RANGE`] Hz and a speed limit of at most
+//! 100 m/s (or none).
 
 pub mod highd;
 pub mod round;
 mod table;
 
+use ctrail_core::validate::{MAX_ABS_ACCEL, MAX_ABS_POSITION, MAX_ABS_SPEED, MAX_SPEED_LIMIT};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt;
+use std::io::Read;
 use std::path::{Path, PathBuf};
+
+/// Broken rows kept with their error; those beyond are counted only.
+pub const MAX_KEPT_ROW_ERRORS: usize = 200;
+
+/// Longest side of a road user, m (a long truck is under 25 m).
+pub const MAX_VEHICLE_SIZE: f32 = 50.0;
+
+/// Largest acceleration component a row may hold, m/s². Wider than the
+/// planner's ±100 (`MAX_ABS_ACCEL`), which applies where a state becomes
+/// an observation: accelerations differenced from a path over one frame
+/// reach hundreds of m/s² at a kink (the rounD sample holds 210).
+pub const MAX_ROW_ACCEL: f32 = 10.0 * MAX_ABS_ACCEL;
+
+/// Frame rates a recording may have, Hz (the datasets record at 25).
+pub const FRAME_RATE_RANGE: (f32, f32) = (1.0, 1000.0);
 
 /// Which dataset a recording comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -225,8 +251,11 @@ pub struct Recording {
     pub layout: Layout,
     /// Every track read, by id.
     pub tracks: Vec<Track>,
-    /// Every row left out, and why (empty under [`LoadPolicy::Strict`]).
+    /// The first [`MAX_KEPT_ROW_ERRORS`] rows left out, and why (empty
+    /// under [`LoadPolicy::Strict`]).
     pub skipped: Vec<RowError>,
+    /// Every row left out, counted (`skipped` holds the first of them).
+    pub skipped_count: u64,
 }
 
 impl Recording {
@@ -252,7 +281,8 @@ impl Recording {
 pub enum LoadPolicy {
     /// The first broken row fails the load.
     Strict,
-    /// A broken row is left out and kept in [`Recording::skipped`].
+    /// A broken row is left out, counted in [`Recording::skipped_count`]
+    /// and (the first [`MAX_KEPT_ROW_ERRORS`]) kept in [`Recording::skipped`].
     #[default]
     SkipBrokenRows,
 }
@@ -350,15 +380,88 @@ pub fn load(
     id: u32,
     policy: LoadPolicy,
 ) -> Result<Recording, DatasetError> {
+    read(kind, RecordingFiles::open(dir, id)?, id, policy)
+}
+
+/// Reads recording `id` of `kind` from its three files, wherever their
+/// bytes come from (files, or memory: the fuzz target `highd_row`).
+///
+/// # Errors
+/// As [`load`].
+pub fn read(
+    kind: DatasetKind,
+    files: RecordingFiles<'_>,
+    id: u32,
+    policy: LoadPolicy,
+) -> Result<Recording, DatasetError> {
     match kind {
-        DatasetKind::HighD => highd::load(dir, id, policy),
-        DatasetKind::RounD => round::load(dir, id, policy),
+        DatasetKind::HighD => highd::read(files, id, policy),
+        DatasetKind::RounD => round::read(files, id, policy),
     }
 }
 
-/// The path of file `NN_<suffix>.csv` of recording `id`.
-fn recording_file(dir: &Path, id: u32, suffix: &str) -> PathBuf {
-    dir.join(format!("{id:02}_{suffix}.csv"))
+/// One CSV file of a recording: its bytes, and the path errors name.
+pub struct Source<'a> {
+    /// The file's path (or the name errors give bytes from memory).
+    pub path: PathBuf,
+    /// Its bytes.
+    pub reader: Box<dyn Read + 'a>,
+}
+
+impl Source<'static> {
+    /// The file at `path`, opened.
+    ///
+    /// # Errors
+    /// When it cannot be opened.
+    pub fn file(path: PathBuf) -> Result<Self, DatasetError> {
+        match std::fs::File::open(&path) {
+            Ok(f) => Ok(Source {
+                path,
+                reader: Box::new(f),
+            }),
+            Err(e) => Err(DatasetError::Io {
+                why: e.to_string(),
+                path,
+            }),
+        }
+    }
+}
+
+impl<'a> Source<'a> {
+    /// Bytes in memory, named `path` in errors.
+    #[must_use]
+    pub fn bytes(path: impl Into<PathBuf>, bytes: &'a [u8]) -> Self {
+        Source {
+            path: path.into(),
+            reader: Box::new(bytes),
+        }
+    }
+}
+
+/// The three files of one recording.
+pub struct RecordingFiles<'a> {
+    /// `NN_recordingMeta.csv`.
+    pub recording_meta: Source<'a>,
+    /// `NN_tracksMeta.csv`.
+    pub tracks_meta: Source<'a>,
+    /// `NN_tracks.csv`.
+    pub tracks: Source<'a>,
+}
+
+impl RecordingFiles<'static> {
+    /// The files `NN_recordingMeta.csv`, `NN_tracksMeta.csv` and
+    /// `NN_tracks.csv` of recording `id` in `dir`, opened.
+    ///
+    /// # Errors
+    /// When one cannot be opened.
+    pub fn open(dir: &Path, id: u32) -> Result<Self, DatasetError> {
+        let file = |suffix: &str| Source::file(dir.join(format!("{id:02}_{suffix}.csv")));
+        Ok(RecordingFiles {
+            recording_meta: file("recordingMeta")?,
+            tracks_meta: file("tracksMeta")?,
+            tracks: file("tracks")?,
+        })
+    }
 }
 
 /// What a track's meta row gives.
@@ -373,6 +476,7 @@ struct TrackMeta {
 struct Skipped {
     policy: LoadPolicy,
     rows: Vec<RowError>,
+    count: u64,
 }
 
 impl Skipped {
@@ -380,15 +484,21 @@ impl Skipped {
         Skipped {
             policy,
             rows: Vec::new(),
+            count: 0,
         }
     }
 
-    /// Keeps `error` (or fails the load under the strict policy).
+    /// Counts `error` and keeps it while fewer than
+    /// [`MAX_KEPT_ROW_ERRORS`] are kept (or fails the load under the strict
+    /// policy).
     fn keep(&mut self, error: RowError) -> Result<(), DatasetError> {
         match self.policy {
             LoadPolicy::Strict => Err(DatasetError::Row(error)),
             LoadPolicy::SkipBrokenRows => {
-                self.rows.push(error);
+                self.count += 1;
+                if self.rows.len() < MAX_KEPT_ROW_ERRORS {
+                    self.rows.push(error);
+                }
                 Ok(())
             }
         }
@@ -451,7 +561,7 @@ fn assemble_tracks(
 /// the track its `id` column names; a broken row, or one whose track
 /// already has a row, is kept as broken.
 fn read_tracks_meta(
-    t: &mut table::Table,
+    t: &mut table::Table<'_>,
     id: table::Column,
     skipped: &mut Skipped,
     parse: impl Fn(&table::Row<'_>) -> Result<TrackMeta, RowError>,
@@ -478,7 +588,7 @@ fn read_tracks_meta(
 /// Every row of a tracks file read with `parse` into its track's id and
 /// state, with the row's line; a broken row is kept as broken.
 fn read_track_states(
-    t: &mut table::Table,
+    t: &mut table::Table<'_>,
     skipped: &mut Skipped,
     parse: impl Fn(&table::Row<'_>) -> Result<(u32, TrackState), RowError>,
 ) -> Result<Vec<(u32, u64, TrackState)>, DatasetError> {
@@ -492,17 +602,50 @@ fn read_track_states(
     Ok(states)
 }
 
-/// What every recording meta row gives: the frame rate (positive), the
-/// location and the speed limit (none where it is not positive).
+/// What every recording meta row gives: the frame rate (in
+/// [`FRAME_RATE_RANGE`]), the location and the speed limit (none where it
+/// is not positive; at most 100 m/s).
 fn recording_basics(
     row: &table::Row<'_>,
     [rate, location, limit]: [table::Column; 3],
 ) -> Result<(f32, u32, Option<f32>), DatasetError> {
-    let frame_rate = row.number(rate).map_err(RowError::into_meta)?;
-    if frame_rate <= 0.0 {
-        return Err(row.error(Some(rate), "must be positive").into_meta());
-    }
+    let (lo, hi) = FRAME_RATE_RANGE;
+    let frame_rate = row.number_in(rate, lo, hi).map_err(RowError::into_meta)?;
     let location = row.index(location).map_err(RowError::into_meta)?;
-    let limit = row.number(limit).map_err(RowError::into_meta)?;
+    let limit = row
+        .number_in(limit, f32::MIN, MAX_SPEED_LIMIT)
+        .map_err(RowError::into_meta)?;
     Ok((frame_rate, location, (limit > 0.0).then_some(limit)))
+}
+
+/// The physical ranges a row's numbers must lie in, `(lo, hi)`.
+#[derive(Clone, Copy)]
+enum Quantity {
+    /// A coordinate, m.
+    Position,
+    /// A velocity component, m/s.
+    Velocity,
+    /// An acceleration component, m/s².
+    Acceleration,
+    /// A length or width, m.
+    Size,
+}
+
+impl Quantity {
+    const fn range(self) -> (f32, f32) {
+        match self {
+            Quantity::Position => (-MAX_ABS_POSITION, MAX_ABS_POSITION),
+            Quantity::Velocity => (-MAX_ABS_SPEED, MAX_ABS_SPEED),
+            Quantity::Acceleration => (-MAX_ROW_ACCEL, MAX_ROW_ACCEL),
+            Quantity::Size => (0.0, MAX_VEHICLE_SIZE),
+        }
+    }
+}
+
+impl table::Row<'_> {
+    /// `column` as a `quantity` within its physical range.
+    fn quantity(&self, column: table::Column, quantity: Quantity) -> Result<f32, RowError> {
+        let (lo, hi) = quantity.range();
+        self.number_in(column, lo, hi)
+    }
 }

@@ -12,24 +12,26 @@
 
 use super::table::Table;
 use super::{
-    DatasetError, DatasetKind, Layout, LoadPolicy, Recording, Skipped, TrackMeta, TrackState,
-    VehicleClass, assemble_tracks, read_track_states, read_tracks_meta, recording_basics,
-    recording_file,
+    DatasetError, DatasetKind, Layout, LoadPolicy, Quantity, Recording, RecordingFiles, Skipped,
+    Source, TrackMeta, TrackState, VehicleClass, assemble_tracks, read_track_states,
+    read_tracks_meta, recording_basics,
 };
 use std::collections::BTreeMap;
-use std::path::Path;
 
-/// Loads rounD recording `id` from `dir`.
+/// Reads rounD recording `id` from its files.
 ///
 /// # Errors
 /// See [`super::load`].
-pub fn load(dir: &Path, id: u32, policy: LoadPolicy) -> Result<Recording, DatasetError> {
+pub fn read(
+    files: RecordingFiles<'_>,
+    id: u32,
+    policy: LoadPolicy,
+) -> Result<Recording, DatasetError> {
     let mut skipped = Skipped::new(policy);
-    let (frame_rate, location, speed_limit) =
-        recording_meta(&recording_file(dir, id, "recordingMeta"))?;
-    let meta = tracks_meta(&recording_file(dir, id, "tracksMeta"), &mut skipped)?;
-    let path = recording_file(dir, id, "tracks");
-    let states = track_states(&path, &mut skipped)?;
+    let (frame_rate, location, speed_limit) = recording_meta(files.recording_meta)?;
+    let meta = tracks_meta(files.tracks_meta, &mut skipped)?;
+    let path = files.tracks.path.clone();
+    let states = track_states(files.tracks, &mut skipped)?;
     let tracks = assemble_tracks(&path, states, &meta, &mut skipped)?;
     Ok(Recording {
         kind: DatasetKind::RounD,
@@ -40,11 +42,12 @@ pub fn load(dir: &Path, id: u32, policy: LoadPolicy) -> Result<Recording, Datase
         layout: Layout::Roundabout,
         tracks,
         skipped: skipped.rows,
+        skipped_count: skipped.count,
     })
 }
 
-fn recording_meta(path: &Path) -> Result<(f32, u32, Option<f32>), DatasetError> {
-    let mut t = Table::open(path)?;
+fn recording_meta(source: Source<'_>) -> Result<(f32, u32, Option<f32>), DatasetError> {
+    let mut t = Table::open(source)?;
     let [rate, location, limit] = [
         t.column("frameRate")?,
         t.column("locationId")?,
@@ -55,10 +58,10 @@ fn recording_meta(path: &Path) -> Result<(f32, u32, Option<f32>), DatasetError> 
 }
 
 fn tracks_meta(
-    path: &Path,
+    source: Source<'_>,
     skipped: &mut Skipped,
 ) -> Result<BTreeMap<u32, TrackMeta>, DatasetError> {
-    let mut t = Table::open(path)?;
+    let mut t = Table::open(source)?;
     let [id, width, length, class] = [
         t.column("trackId")?,
         t.column("width")?,
@@ -67,7 +70,10 @@ fn tracks_meta(
     ];
     read_tracks_meta(&mut t, id, skipped, |row| {
         let class = VehicleClass::from_label(row.text(class));
-        let (width, length) = (row.number(width)?, row.number(length)?);
+        let (width, length) = (
+            row.quantity(width, Quantity::Size)?,
+            row.quantity(length, Quantity::Size)?,
+        );
         // Pedestrians and bicycles carry no size in rounD.
         if class.is_motor_vehicle() && (length <= 0.0 || width <= 0.0) {
             return Err(row.error(None, "a vehicle's size must be positive"));
@@ -82,10 +88,10 @@ fn tracks_meta(
 }
 
 fn track_states(
-    path: &Path,
+    source: Source<'_>,
     skipped: &mut Skipped,
 ) -> Result<Vec<(u32, u64, TrackState)>, DatasetError> {
-    let mut t = Table::open(path)?;
+    let mut t = Table::open(source)?;
     let [frame, id, x, y, heading] = [
         t.column("frame")?,
         t.column("trackId")?,
@@ -102,13 +108,13 @@ fn track_states(
     read_track_states(&mut t, skipped, |row| {
         let state = TrackState {
             frame: row.index(frame)?,
-            x: row.number(x)?,
-            y: row.number(y)?,
-            heading: row.number(heading)?.to_radians(),
-            vx: row.number(vx)?,
-            vy: row.number(vy)?,
-            ax: row.number(ax)?,
-            ay: row.number(ay)?,
+            x: row.quantity(x, Quantity::Position)?,
+            y: row.quantity(y, Quantity::Position)?,
+            heading: row.number_in(heading, -360.0, 360.0)?.to_radians(),
+            vx: row.quantity(vx, Quantity::Velocity)?,
+            vy: row.quantity(vy, Quantity::Velocity)?,
+            ax: row.quantity(ax, Quantity::Acceleration)?,
+            ay: row.quantity(ay, Quantity::Acceleration)?,
             lane_id: None,
         };
         Ok((row.index(id)?, state))

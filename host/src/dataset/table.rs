@@ -3,32 +3,32 @@
 //! error naming the file and the column), and each row read into numbers
 //! with its line number kept for the error that names a broken field.
 
-use super::{DatasetError, RowError};
-use std::fs::File;
+use super::{DatasetError, RowError, Source};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// A CSV file with its header.
-pub(super) struct Table {
+pub(super) struct Table<'a> {
     path: PathBuf,
     header: csv::StringRecord,
-    reader: csv::Reader<File>,
+    reader: csv::Reader<Box<dyn Read + 'a>>,
 }
 
-impl Table {
-    /// Opens `path` and reads its header.
-    pub(super) fn open(path: &Path) -> Result<Self, DatasetError> {
+impl<'a> Table<'a> {
+    /// Reads `source`'s header.
+    pub(super) fn open(source: Source<'a>) -> Result<Self, DatasetError> {
+        let Source { path, reader } = source;
         let io = |e: &dyn std::fmt::Display| DatasetError::Io {
-            path: path.to_owned(),
+            path: path.clone(),
             why: e.to_string(),
         };
-        let file = File::open(path).map_err(|e| io(&e))?;
         let mut reader = csv::ReaderBuilder::new()
             .flexible(true)
             .trim(csv::Trim::All)
-            .from_reader(file);
+            .from_reader(reader);
         let header = reader.headers().map_err(|e| io(&e))?.clone();
         Ok(Table {
-            path: path.to_owned(),
+            path,
             header,
             reader,
         })
@@ -126,6 +126,17 @@ impl Row<'_> {
             Ok(v) if v.is_finite() => Ok(v),
             Ok(_) => Err(self.error(Some(column), format!("{text:?} is not finite"))),
             Err(_) => Err(self.error(Some(column), format!("{text:?} is not a number"))),
+        }
+    }
+
+    /// `column` as a number in `[lo, hi]` (a physical range: a finite
+    /// number beyond it is a broken row, not data).
+    pub(super) fn number_in(&self, column: Column, lo: f32, hi: f32) -> Result<f32, RowError> {
+        let v = self.number(column)?;
+        if (lo..=hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(self.error(Some(column), format!("{v} is outside [{lo}, {hi}]")))
         }
     }
 
