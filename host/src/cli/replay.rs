@@ -82,6 +82,9 @@ struct ReplayFile<'a> {
     dataset: DatasetKind,
     recording: u32,
     data: &'a Path,
+    /// Every broken row left out, counted.
+    skipped_count: u64,
+    /// The first of them, with why.
     skipped_rows: &'a [RowError],
     summary: &'a ReplaySummary,
     segments: &'a [ReplayLog],
@@ -214,9 +217,10 @@ fn summary_markdown(
     for line in summary_lines(summary) {
         md.push_str(&format!("- {line}\n"));
     }
-    if !recording.skipped.is_empty() {
+    if recording.skipped_count > 0 {
         md.push_str(&format!(
-            "- {} broken CSV rows left out (listed in replay.json)\n",
+            "- {} broken CSV rows left out (the first {} listed in replay.json)\n",
+            recording.skipped_count,
             recording.skipped.len()
         ));
     }
@@ -267,6 +271,17 @@ pub fn run(args: &ReplayArgs) -> Result<(), CliError> {
         LoadPolicy::SkipBrokenRows
     };
     let recording = dataset::load(kind, &data, id, policy).map_err(|e| CliError(e.to_string()))?;
+    // Before anything can fail: what was left out explains a failure.
+    if recording.skipped_count > 0 {
+        println!(
+            "data     {} broken rows left out, the first: {}",
+            recording.skipped_count,
+            recording
+                .skipped
+                .first()
+                .map_or(String::new(), ToString::to_string)
+        );
+    }
     let file = args.planner.file_config()?;
     let mut episode = planner_config(&args.planner, &file);
     episode.steps = args.steps.or(file.episode.steps).unwrap_or(episode.steps);
@@ -308,16 +323,6 @@ pub fn run(args: &ReplayArgs) -> Result<(), CliError> {
         episode.steps,
         episode.samples,
     );
-    if !recording.skipped.is_empty() {
-        println!(
-            "data     {} broken rows left out, the first: {}",
-            recording.skipped.len(),
-            recording
-                .skipped
-                .first()
-                .map_or(String::new(), ToString::to_string)
-        );
-    }
     let single = chosen.len() == 1;
     println!("{}", if single { STEP_HEADER } else { SEGMENT_HEADER });
     let bar = ProgressBar::new(chosen.len() as u64);
@@ -370,6 +375,7 @@ fn write_outputs(
         dataset: kind,
         recording: recording.id,
         data,
+        skipped_count: recording.skipped_count,
         skipped_rows: &recording.skipped,
         summary,
         segments: logs,
