@@ -491,15 +491,18 @@ fn parse_kind(input: &Fields<'_>, params: &Fields<'_>, check: &mut Checker<'_>) 
         .enumerate()
         .map(|(i, v)| vehicle_id(&format!("input.neighbours[{i}]"), v))
         .collect::<Read<_>>()?;
-    let max = params
-        .get("max_reply_bytes")
-        .map(|v| integer(&params.name("max_reply_bytes"), v))
-        .transpose()?;
-    let config = ParseConfig {
-        max_reply_bytes: max
-            .and_then(|m| usize::try_from(m).ok())
-            .unwrap_or(ParseConfig::default().max_reply_bytes),
+    // A bound that is not a byte count is a broken fixture, not the default.
+    let max_reply_bytes = match params.get("max_reply_bytes") {
+        None => ParseConfig::default().max_reply_bytes,
+        Some(v) => {
+            let field = params.name("max_reply_bytes");
+            match integer(&field, v).map(usize::try_from) {
+                Ok(Ok(max)) => max,
+                _ => return malformed(&field, "not a byte count (a non-negative integer)"),
+            }
+        }
     };
+    let config = ParseConfig { max_reply_bytes };
     let parsed = parse::parse_reply::<{ parse::DEFAULT_MAX_TUPLES }>(
         reply.as_bytes(),
         ego,

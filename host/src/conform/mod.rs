@@ -10,6 +10,7 @@ mod kinds;
 mod sim_trace;
 
 use serde_json::Value;
+use std::collections::BTreeSet;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -55,14 +56,28 @@ impl fmt::Display for Report {
 }
 
 /// Runs every fixture found under `paths` (files, or folders searched
-/// recursively for `*.json`, in sorted order).
+/// recursively for `*.json`, in sorted order). Each folder is read once: a
+/// link to a folder already read (a symlink loop, or a second link) is not
+/// followed, and is reported as a failure.
 #[must_use]
 pub fn run_paths<P: AsRef<Path>>(paths: &[P]) -> Report {
     let mut report = Report::default();
+    let mut walk = Walk::default();
     for path in paths {
         let path = path.as_ref();
         let mut files = Vec::new();
-        if let Err(e) = collect(path, &mut files) {
+        let collected = walk.collect(path, &mut files);
+        for (link, target) in walk.repeats.drain(..) {
+            report.failed += 1;
+            report.failures.push(Failure::file(
+                &link,
+                format!(
+                    "a link to {}, a folder already read: not followed (a symlink loop?)",
+                    target.display()
+                ),
+            ));
+        }
+        if let Err(e) = collected {
             report.failed += 1;
             report
                 .failures
@@ -82,23 +97,37 @@ pub fn run_paths<P: AsRef<Path>>(paths: &[P]) -> Report {
     report
 }
 
-fn collect(path: &Path, files: &mut Vec<PathBuf>) -> std::io::Result<()> {
-    if path.is_dir() {
+/// The folders a run has read (by canonical path) and the links found
+/// back to one of them.
+#[derive(Default)]
+struct Walk {
+    read: BTreeSet<PathBuf>,
+    repeats: Vec<(PathBuf, PathBuf)>,
+}
+
+impl Walk {
+    fn collect(&mut self, path: &Path, files: &mut Vec<PathBuf>) -> std::io::Result<()> {
+        if !path.is_dir() {
+            std::fs::metadata(path)?;
+            files.push(path.to_owned());
+            return Ok(());
+        }
+        let canonical = path.canonicalize()?;
+        if !self.read.insert(canonical.clone()) {
+            self.repeats.push((path.to_owned(), canonical));
+            return Ok(());
+        }
         let mut entries: Vec<PathBuf> = std::fs::read_dir(path)?
             .map(|e| e.map(|e| e.path()))
             .collect::<Result<_, _>>()?;
         entries.sort();
         for entry in entries {
             if entry.is_dir() {
-                collect(&entry, files)?;
+                self.collect(&entry, files)?;
             } else if entry.extension().is_some_and(|e| e == "json") {
                 files.push(entry);
             }
         }
-        Ok(())
-    } else {
-        std::fs::metadata(path)?;
-        files.push(path.to_owned());
         Ok(())
     }
 }
