@@ -11,6 +11,7 @@
 pub mod behaviour;
 pub mod bridge;
 pub mod conform;
+pub mod cycle_input;
 pub mod dataset;
 pub mod episode;
 pub mod eval;
