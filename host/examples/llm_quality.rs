@@ -8,6 +8,7 @@
 //! cargo run --release -p ctrail-host --example llm_quality -- \
 //!     --llm $CTRAIL_LLM_URL --constrain grammar --episodes 20 --steps 3 --first-seed 100
 //! cargo run --release -p ctrail-host --example llm_quality -- --llm synthetic --episodes 20
+//! cargo run --release -p ctrail-host --example llm_quality -- --llm synthetic --relation-error-rate 0.875
 //! ```
 //!
 //! `--json FILE` also writes every step's figures. Progress goes to stderr.
@@ -51,6 +52,10 @@ struct Args {
     /// Most tokens of an unconstrained reply.
     #[arg(long, default_value_t = 256)]
     max_tokens: u32,
+    /// The synthetic LLM's chance that a relation is wrong (0.875 = 7 in 8:
+    /// relations at chance among the eight, as SmolLM2-135M's are).
+    #[arg(long, default_value_t = 0.05)]
+    relation_error_rate: f32,
     /// Write every step's figures here as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -95,6 +100,7 @@ fn backend(args: &Args, seed: u64) -> Result<Box<dyn LlmBackend>, String> {
     if args.llm == "synthetic" {
         return Ok(Box::new(SyntheticLlm::new(SyntheticConfig {
             seed,
+            relation_error_rate: args.relation_error_rate,
             ..SyntheticConfig::default()
         })));
     }
