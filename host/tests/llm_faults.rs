@@ -248,18 +248,22 @@ fn backend(config: OpenAiConfig) -> OpenAiBackend {
 }
 
 fn ask(backend: &mut impl LlmBackend, samples: usize) -> LlmCycle {
-    let observation = Observation::default();
+    let cycle = ask_about(backend, samples, &Observation::default());
+    assert_eq!(cycle.answers.len(), samples, "{cycle:?}");
+    cycle
+}
+
+/// One cycle's question about `observation`.
+fn ask_about(backend: &mut impl LlmBackend, samples: usize, observation: &Observation) -> LlmCycle {
     let request = LlmRequest {
         prompt: "Which action?",
         samples,
         temperature: 0.7,
         max_tokens: 64,
         cycle: 0,
-        observation: &observation,
+        observation,
     };
-    let cycle = backend.query(&request);
-    assert_eq!(cycle.answers.len(), samples, "{cycle:?}");
-    cycle
+    backend.query(&request)
 }
 
 fn texts(cycle: &LlmCycle) -> Vec<String> {
@@ -751,16 +755,7 @@ fn unused_port() -> SocketAddr {
 
 /// Asks with the paper's example scene (ego 659; 992 and 712).
 fn ask_scene(backend: &mut impl LlmBackend, samples: usize) -> LlmCycle {
-    let observation = paper_example();
-    let request = LlmRequest {
-        prompt: "Which action?",
-        samples,
-        temperature: 0.7,
-        max_tokens: 64,
-        cycle: 0,
-        observation: &observation,
-    };
-    backend.query(&request)
+    ask_about(backend, samples, &paper_example())
 }
 
 /// A llama.cpp-like server: applies `grammar` (answers the probe's forced

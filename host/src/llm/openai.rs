@@ -848,7 +848,8 @@ async fn attempt(shared: &Shared, body: Vec<u8>) -> Result<Choices, (LlmFault, O
     parse_choices(&bytes).map_err(|fault| (fault, None))
 }
 
-fn send_fault(error: &reqwest::Error) -> LlmFault {
+/// The fault of a request that got no status (or whose body broke off).
+pub(super) fn send_fault(error: &reqwest::Error) -> LlmFault {
     if error.is_timeout() {
         LlmFault::Timeout
     } else if error.is_builder() {

@@ -14,6 +14,7 @@
 
 use super::LlmFault;
 use super::constrain::SchemaField;
+use super::openai::send_fault;
 use reqwest::header::{AUTHORIZATION, CONTENT_TYPE, HeaderValue};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -178,23 +179,11 @@ async fn ask(target: &Target<'_>, body: &Value) -> Result<Option<Vec<String>>, L
     if let Some(auth) = target.auth {
         request = request.header(AUTHORIZATION, auth.clone());
     }
-    let response = request.send().await.map_err(|e| {
-        if e.is_timeout() {
-            LlmFault::Timeout
-        } else {
-            LlmFault::Connection(e.to_string())
-        }
-    })?;
+    let response = request.send().await.map_err(|e| send_fault(&e))?;
     if !response.status().is_success() {
         return Ok(None);
     }
-    let bytes = response.bytes().await.map_err(|e| {
-        if e.is_timeout() {
-            LlmFault::Timeout
-        } else {
-            LlmFault::Connection(e.to_string())
-        }
-    })?;
+    let bytes = response.bytes().await.map_err(|e| send_fault(&e))?;
     let Ok(reply) = serde_json::from_slice::<Value>(&bytes) else {
         return Ok(None);
     };
