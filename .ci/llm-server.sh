@@ -83,7 +83,7 @@ with_progress() {
         wait $! || true
         kill -0 "$pid" 2>/dev/null || break
         local last
-        last=$(grep -E '^\s*\[ *[0-9]+%\]|Building|Collecting|Installing' "$INSTALL_LOG" | tail -n 1 | cut -c1-100)
+        last=$(grep -E '^\s*\[ *[0-9]+/[0-9]+\]|Building|Collecting|Installing' "$INSTALL_LOG" | tail -n 1 | cut -c1-100 || true)
         say "$((SECONDS - started)) s: ${last:-working}"
     done
     wait "$pid"
