@@ -3,8 +3,9 @@
 //! The `#![no_std]`, allocation-free core of C-TRAIL: the vocabulary, the
 //! kinematic relation oracle, the LLM-reply parser, trust (commonsense,
 //! kinematic, gate, update), the Dirichlet trust policy, the search's
-//! selection rules and the evaluation metrics. Every equation is the one of
-//! `SPEC.md`, cited as `SPEC §N` where it is implemented.
+//! selection rules, the RSS safety distances and the evaluation metrics.
+//! Every equation is the one of `SPEC.md`, cited as `SPEC §N` where it is
+//! implemented.
 //!
 //! Rules the whole crate keeps:
 //! - no heap, no `unsafe`, no panic on any input: bad input is a typed
@@ -28,6 +29,7 @@ pub mod planner;
 pub mod policy;
 pub mod relation;
 pub mod rng;
+pub mod rss;
 pub mod sim;
 pub mod trust;
 pub mod validate;

@@ -8,7 +8,7 @@ use std::path::Path;
 
 /// SPEC §10's kinds (less `sim_trace`, which arrives with the simulator)
 /// and ctrail's `parse`.
-const KINDS: [&str; 9] = [
+const KINDS: [&str; 10] = [
     "relation",
     "commonsense_trust",
     "kinematic_trust",
@@ -18,6 +18,7 @@ const KINDS: [&str; 9] = [
     "puct",
     "metrics",
     "parse",
+    "rss",
 ];
 
 #[test]
@@ -103,4 +104,19 @@ fn a_wrong_parse_expectation_names_its_field() {
     let report = run_one(fixture);
     let fields: Vec<&str> = report.failures.iter().map(|f| f.field.as_str()).collect();
     assert_eq!(fields, ["expected.action", "expected.relations"]);
+}
+
+#[test]
+fn a_wrong_rss_verdict_fails_on_its_field() {
+    // Both standing, 0.2 m apart: d_lon 0.3333 m (SPEC §11 defaults), dangerous.
+    let fixture = |dangerous: bool| {
+        json!({ "kind": "rss", "tolerance": 1e-5,
+            "input": { "ego": { "x": 10.0, "y": 0.0, "heading": 0.0, "speed": 0.0 },
+                       "other": { "x": 15.2, "y": 0.0, "heading": 0.0, "speed": 0.0 } },
+            "expected": { "d_lon": 0.25 + 1.0 / 12.0, "gap_lon": 0.2, "dangerous": dangerous } })
+    };
+    assert!(run_one(fixture(true)).ok());
+    let wrong = run_one(fixture(false));
+    let fields: Vec<&str> = wrong.failures.iter().map(|f| f.field.as_str()).collect();
+    assert_eq!(fields, ["expected.dangerous"]);
 }

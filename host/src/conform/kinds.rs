@@ -8,6 +8,7 @@ use ctrail_core::mcts::select::{self, NodeStats};
 use ctrail_core::parse::{self, ParseConfig};
 use ctrail_core::policy::{self, ActionVotes, DirichletPolicy, PolicyConfig, PriorRule};
 use ctrail_core::relation::{self, Pose, RelationConfig};
+use ctrail_core::rss::{self, RssConfig, RssState};
 use ctrail_core::trust::{self, KinematicState, RelationVotes, TrustConfig, TrustPair};
 use ctrail_core::{Action, ActionSet, Relation, VehicleId, metrics};
 use serde_json::{Value, json};
@@ -16,7 +17,7 @@ use std::path::Path;
 type Runner = fn(&Fields<'_>, &Fields<'_>, &mut Checker<'_>) -> Read<()>;
 
 /// The kinds this runner knows.
-const KINDS: [(&str, Runner); 10] = [
+const KINDS: [(&str, Runner); 11] = [
     ("relation", relation_kind),
     ("commonsense_trust", commonsense_kind),
     ("kinematic_trust", kinematic_kind),
@@ -27,6 +28,7 @@ const KINDS: [(&str, Runner); 10] = [
     ("metrics", metrics_kind),
     ("parse", parse_kind),
     ("sim_trace", sim_trace_kind),
+    ("rss", rss_kind),
 ];
 
 /// Runs one fixture; an empty list means it passed.
@@ -473,6 +475,45 @@ fn sim_trace_kind(input: &Fields<'_>, params: &Fields<'_>, check: &mut Checker<'
         .unwrap_or(Value::Null);
     let params = params.map.map(|m| Value::Object(m.clone()));
     super::sim_trace::run(&input, params.as_ref(), check)
+}
+
+fn rss_state(fields: &Fields<'_>) -> Read<RssState> {
+    Ok(RssState {
+        x: fields.f32("x")?,
+        y: fields.f32("y")?,
+        heading: fields.f32("heading")?,
+        speed: fields.f32("speed")?,
+    })
+}
+
+fn rss_kind(input: &Fields<'_>, params: &Fields<'_>, check: &mut Checker<'_>) -> Read<()> {
+    let d = RssConfig::default();
+    let config = RssConfig {
+        rho: params.f32_or("rho", d.rho)?,
+        a_acc: params.f32_or("a_acc", d.a_acc)?,
+        b_min: params.f32_or("b_min", d.b_min)?,
+        b_max: params.f32_or("b_max", d.b_max)?,
+        a_lat: params.f32_or("a_lat", d.a_lat)?,
+        b_lat: params.f32_or("b_lat", d.b_lat)?,
+        mu: params.f32_or("mu", d.mu)?,
+        length: params.f32_or("length", d.length)?,
+        width: params.f32_or("width", d.width)?,
+    };
+    let ego = rss_state(&input.object("ego")?)?;
+    let other = rss_state(&input.object("other")?)?;
+    let got = rss::check(&ego, &other, &config).map_err(err);
+    let field = |read: fn(&rss::RssCheck) -> f32| got.as_ref().map(read).map_err(Clone::clone);
+    check.number("d_lon", field(|c| c.d_lon));
+    check.number("d_lat", field(|c| c.d_lat));
+    check.number("gap_lon", field(|c| c.gap_lon));
+    check.number("gap_lat", field(|c| c.gap_lat));
+    check.exact(
+        "dangerous",
+        got.as_ref()
+            .map(|c| Value::Bool(c.dangerous()))
+            .map_err(Clone::clone),
+    );
+    Ok(())
 }
 
 fn vehicle_id(field: &str, v: &Value) -> Read<VehicleId> {
