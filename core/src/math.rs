@@ -106,6 +106,23 @@ pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + exp(-x))
 }
 
+/// `x` clamped to `[lo, hi]`, computed as `f32::clamp` computes it (the
+/// same bits), but without its panic when `lo > hi` or a bound is NaN: it
+/// then gives `hi` (or `x`). Use it wherever a bound comes from input or
+/// configuration, so that no value can reach a panic (issue 14).
+#[inline]
+#[must_use]
+pub fn clamp(x: f32, lo: f32, hi: f32) -> f32 {
+    let mut y = x;
+    if y < lo {
+        y = lo;
+    }
+    if y > hi {
+        y = hi;
+    }
+    y
+}
+
 /// `min(1, max(0, x))` (SPEC, preamble). NaN stays NaN; callers reject
 /// non-finite inputs before they get here.
 #[inline]
@@ -131,6 +148,23 @@ pub fn wrap_to_pi(x: f32) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clamp_is_f32_clamp_without_its_panic() {
+        let values = [-3.5f32, -0.0, 0.0, 0.25, 1.0, 7.0, f32::NAN, f32::INFINITY];
+        for &x in &values {
+            for (lo, hi) in [(0.0f32, 1.0f32), (-0.0, 0.0), (-2.0, 5.0), (1.0, 1.0)] {
+                assert_eq!(
+                    clamp(x, lo, hi).to_bits(),
+                    x.clamp(lo, hi).to_bits(),
+                    "{x} {lo} {hi}"
+                );
+            }
+            // Where f32::clamp would panic: the upper bound (or x for NaN bounds).
+            assert_eq!(clamp(x.max(-1.0), 0.0, -5.0), -5.0, "{x}");
+            assert_eq!(clamp(x, f32::NAN, f32::NAN).to_bits(), x.to_bits());
+        }
+    }
 
     #[test]
     fn sigmoid_is_half_at_zero() {

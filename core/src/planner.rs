@@ -398,7 +398,11 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         } else {
             trust::scalar_trust(&relation_trust, c_kin, &cfg.trust).map_err(PlanError::Trust)?
         };
-        let fresh_values: heapless::Vec<f32, N> = fresh.iter().map(|f| f.trust.llm).collect();
+        // Pushed, not collected: heapless's `collect` panics when full.
+        let mut fresh_values: heapless::Vec<f32, N> = heapless::Vec::new();
+        for f in &fresh {
+            let _ = fresh_values.push(f.trust.llm);
+        }
         let alpha = if queries == 0 {
             self.policy
                 .alpha()

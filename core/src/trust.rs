@@ -460,8 +460,13 @@ impl<const N: usize> TrustTable<N> {
             .filter(|(_, e)| e.last_seen != cycle)
             .min_by_key(|(_, e)| e.last_seen)
             .map(|(i, _)| i);
-        if let Some(i) = stalest {
-            self.entries.swap_remove(i);
+        // `swap_remove` by hand (heapless's holds a panic for an index past
+        // the end): the last entry takes the place of the removed one.
+        if let Some(i) = stalest
+            && let Some(last) = self.entries.pop()
+            && let Some(slot) = self.entries.get_mut(i)
+        {
+            *slot = last;
         }
     }
 }

@@ -232,7 +232,7 @@ impl<'a, const L: usize> Scene<'a, L> {
         let p = self.params;
         let mut target = ego.target_speed;
         if let Some(lane) = self.net.lane(ego.lane) {
-            target = target.clamp(0.0, lane.speed_limit);
+            target = crate::math::clamp(target, 0.0, lane.speed_limit);
         }
         let ratio = ego.speed.max(0.0) / abs(not_zero(target));
         // ratio^delta as exp(delta ln ratio): libm's correctly rounded powf
@@ -313,7 +313,7 @@ impl<'a, const L: usize> Scene<'a, L> {
         let acc_max = self.params.acc_max;
         me.action = Control {
             steering,
-            acceleration: acc.clamp(-acc_max, acc_max),
+            acceleration: crate::math::clamp(acc, -acc_max, acc_max),
         };
     }
 

@@ -444,6 +444,25 @@ mod tests {
     }
 
     #[test]
+    fn a_negative_speed_limit_steps_without_a_panic() {
+        // Issue 14: `f32::clamp(0, limit)` asserted `0 <= limit` in the IDM's
+        // free-road term, so a finite negative limit reached a panic.
+        let config = HighwayConfig {
+            vehicles_count: 6,
+            ..HighwayConfig::default()
+        };
+        let world: World = spawn_highway(&config, SimConfig::default(), &mut seeded()).unwrap();
+        let mut obs: Observation = observe(&world, 0).unwrap();
+        obs.road.speed_limit = -5.0;
+        let mut w: World = world_from_observation(&obs).unwrap();
+        for action in Action::ALL {
+            let transition = WorldModel::step(&mut w, action);
+            assert!((0.0..=1.0).contains(&transition.reward));
+        }
+        assert!(w.vehicles().iter().all(|v| v.position.is_finite()));
+    }
+
+    #[test]
     fn non_finite_observations_are_refused() {
         let config = HighwayConfig {
             vehicles_count: 2,

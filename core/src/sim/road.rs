@@ -191,9 +191,18 @@ impl<const L: usize> RoadNetwork<L> {
             .or_else(|| self.lanes.iter().rposition(|(i, _)| i.from == from))
             .map_or(self.lanes.len(), |p| p + 1);
         let index = LaneIndex { from, to, id };
+        // Pushed, then moved back to `at` pair by pair: heapless's `insert`
+        // holds a panic for an index past the end.
         self.lanes
-            .insert(at, (index, lane))
+            .push((index, lane))
             .map_err(|_| SimError::CapacityFull)?;
+        let mut k = self.lanes.len().saturating_sub(1);
+        while k > at {
+            if let Some([p, q]) = self.lanes.get_mut(k - 1..=k) {
+                core::mem::swap(p, q);
+            }
+            k -= 1;
+        }
         Ok(index)
     }
 
@@ -1381,8 +1390,13 @@ impl<const L: usize> LaneOccupancy<L> {
                 if x <= y {
                     break;
                 }
-                s.swap(j - 1, j);
-                w.swap(j - 1, j);
+                // Pairs matched by pattern: a swap by index could panic.
+                if let Some([p, q]) = s.get_mut(j - 1..=j) {
+                    core::mem::swap(p, q);
+                }
+                if let Some([p, q]) = w.get_mut(j - 1..=j) {
+                    core::mem::swap(p, q);
+                }
                 j -= 1;
             }
         }

@@ -614,7 +614,9 @@ impl<const N: usize, const L: usize> World<N, L> {
             if swept && m == 0 && self.objects.is_empty() {
                 continue;
             }
-            let (head, tail) = self.vehicles.split_at_mut(i + 1);
+            let Some((head, tail)) = self.vehicles.split_at_mut_checked(i + 1) else {
+                continue;
+            };
             let Some(a) = head.last_mut() else { continue };
             let a_body = vehicle_body(a, Vec2::default());
             let a_corners = a_body.corners();
