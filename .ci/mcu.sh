@@ -5,7 +5,8 @@
 # cycles on the host. Prints per cycle `instructions N` and
 # `stack_peak_bytes N`, the static RAM, and whether every cycle's result
 # (action, C_t bits, hash of the whole plan) is the host's bit for bit;
-# exits non-zero on any difference. (QEMU writes semihosting output to
+# exits non-zero on any difference. The firmware's link is also the proof
+# that no panic is reachable from the C ABI (with a control that must fail). (QEMU writes semihosting output to
 # stderr: both streams go to the log.)
 #
 # Usage: bash .ci/mcu.sh            # install what is missing, build, run, compare
@@ -28,16 +29,30 @@ if [ ${#need[@]} -gt 0 ]; then
 fi
 rustup target add thumbv7em-none-eabihf >/dev/null 2>&1 || true
 
+# The firmware: the library's panic handler calls an undefined symbol, so
+# the link succeeds only if no panic is reachable from the C ABI's calls.
+link_firmware() { # library, elf
+  arm-none-eabi-gcc -std=c11 -Wall -Wextra -Werror -O2 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard \
+    -mfpu=fpv4-sp-d16 -ffreestanding -ffunction-sections -fdata-sections -nostdlib \
+    -I"$cabi/include" -T "$fw/link.ld" -Wl,--gc-sections -Wl,--no-warn-execstack -Wl,-Map="$2.map" \
+    "$fw/mcu.c" "$fw/cycles.c" "$1" -lgcc -o "$2"
+}
 cd "$cabi"
-cargo build --release --target thumbv7em-none-eabihf
-cp target/thumbv7em-none-eabihf/release/libctrail_cabi.a "$out/libctrail_cabi-thumbv7em.a"
+thumb=target/thumbv7em-none-eabihf/release/libctrail_cabi.a
+cargo build --release --target thumbv7em-none-eabihf --features panic-is-link-error,control-panic
+if link_firmware "$thumb" "$out/control.elf" >"$out/control.log" 2>&1; then
+  echo "control: a reachable panic linked, but must not"; exit 1
+fi
+if ! grep -q "undefined reference to .ctrail_panic_is_reachable" "$out/control.log"; then
+  echo "control: the link failed for another reason:"; cat "$out/control.log"; exit 1
+fi
+echo "control: one reachable panic fails the link, as it must"
+cargo build --release --target thumbv7em-none-eabihf --features panic-is-link-error
+cp "$thumb" "$out/libctrail_cabi-thumbv7em.a"
+link_firmware "$out/libctrail_cabi-thumbv7em.a" "$out/ctrail-mcu.elf"
+echo "no-panic link: the firmware links with a panic handler that calls an undefined symbol"
 cargo build --release
 cp target/release/libctrail_cabi.a "$out/libctrail_cabi-host.a"
-
-arm-none-eabi-gcc -std=c11 -Wall -Wextra -Werror -O2 -mcpu=cortex-m4 -mthumb -mfloat-abi=hard \
-  -mfpu=fpv4-sp-d16 -ffreestanding -ffunction-sections -fdata-sections -nostdlib \
-  -I"$cabi/include" -T "$fw/link.ld" -Wl,--gc-sections -Wl,--no-warn-execstack -Wl,-Map="$out/ctrail-mcu.map" \
-  "$fw/mcu.c" "$fw/cycles.c" "$out/libctrail_cabi-thumbv7em.a" -lgcc -o "$out/ctrail-mcu.elf"
 cc -std=c11 -Wall -Wextra -Werror -O2 -I"$cabi/include" "$fw/host.c" "$fw/cycles.c" \
   "$out/libctrail_cabi-host.a" -lm -pthread -o "$out/ctrail-host-cycles"
 

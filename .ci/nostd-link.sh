@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Builds tests/nostd-link (no std, no allocator, no libc, its own _start),
-# runs it, and checks that the two controls fail to link as they must.
+# runs it, and checks that the controls fail to link as they must. Its
+# panic handler calls an undefined symbol: the link proves that no panic is
+# reachable from what the binary calls in the core.
 set -euo pipefail
 cd "$(dirname "$0")/../tests/nostd-link"
 cargo build --release
@@ -23,3 +25,6 @@ control() {
 }
 control control-alloc "no global memory allocator found"
 control control-std "duplicate lang item"
+# The panic handler calls an undefined symbol, so one reachable panic
+# (an index the optimiser cannot see) must fail the link.
+control control-panic "undefined symbol: ctrail_panic_is_reachable"

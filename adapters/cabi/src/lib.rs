@@ -162,6 +162,15 @@ pub struct CtrailPlan {
 /// Bytes of storage a planner needs.
 #[unsafe(no_mangle)]
 pub extern "C" fn ctrail_planner_size() -> usize {
+    #[cfg(feature = "control-panic")]
+    #[allow(clippy::indexing_slicing)]
+    {
+        // One reachable panic, for the control of `.ci/mcu.sh`: with
+        // `panic-is-link-error` the firmware must then fail to link.
+        let sizes = [size_of::<CorePlanner>(); 2];
+        return sizes[core::hint::black_box(2)];
+    }
+    #[cfg(not(feature = "control-panic"))]
     size_of::<CorePlanner>()
 }
 
@@ -303,7 +312,11 @@ fn parsed_replies(
     if count > 0 && (replies.is_null() || !replies.is_aligned()) {
         return Err(CTRAIL_ERR_NULL);
     }
-    let ids: heapless::Vec<u32, CTRAIL_NEIGHBOURS> = obs.neighbours.iter().map(|n| n.id).collect();
+    // Pushed, not collected: heapless's `collect` panics when full.
+    let mut ids: heapless::Vec<u32, CTRAIL_NEIGHBOURS> = heapless::Vec::new();
+    for n in &obs.neighbours {
+        let _ = ids.push(n.id);
+    }
     let mut answers = heapless::Vec::new();
     for k in 0..count {
         // SAFETY: the caller passes `count` replies at `replies` (non-null
@@ -384,12 +397,28 @@ pub unsafe extern "C" fn ctrail_plan_step(
 
 /// A panic cannot happen on any input (the core and this crate are linted
 /// so); should one ever, the firmware's watchdog sees a stopped task.
-#[cfg(not(test))]
+#[cfg(all(not(test), not(feature = "panic-is-link-error")))]
 #[panic_handler]
 fn on_panic(_: &core::panic::PanicInfo<'_>) -> ! {
     loop {
         core::hint::spin_loop();
     }
+}
+
+/// The proof that no input reaches a panic: this handler calls a symbol
+/// nothing defines, so a program that links this library links only if
+/// the linker, collecting what its entry points reach, finds no panic
+/// path (`.ci/mcu.sh` links the MCU runner so, and a control that must
+/// fail to link).
+#[cfg(all(not(test), feature = "panic-is-link-error"))]
+#[panic_handler]
+fn on_panic(_: &core::panic::PanicInfo<'_>) -> ! {
+    unsafe extern "C" {
+        /// Defined nowhere: a reference to it is a reachable panic.
+        fn ctrail_panic_is_reachable() -> !;
+    }
+    // SAFETY: never runs; a program with a path here does not link.
+    unsafe { ctrail_panic_is_reachable() }
 }
 
 /// The host's precompiled `core` carries unwind tables that name this

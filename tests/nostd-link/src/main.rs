@@ -3,12 +3,21 @@
 //! worked scene through the core and exits 0 when every result is as SPEC
 //! says, with a distinct code per failed check. The `unsafe` here is the
 //! bare-metal glue (syscalls, mem functions); the core itself forbids it.
+//!
+//! It is also the host's proof that nothing it calls can panic: the panic
+//! handler calls a symbol nothing defines, so the binary links only when
+//! the linker finds no panic path in what `_start` reaches (`.ci/nostd-link.sh`
+//! checks that the `control-panic` feature, one reachable panic, fails to
+//! link). Hence no float formatting either (its digits code holds panics):
+//! `C_t` is printed as its bits.
 #![no_std]
 #![no_main]
 
 use core::fmt::Write;
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
-use ctrail_core::policy::{ActionVotes, DirichletPolicy, PolicyConfig, action_prior, dirichlet_target};
+use ctrail_core::policy::{
+    ActionVotes, DirichletPolicy, PolicyConfig, action_prior, dirichlet_target,
+};
 use ctrail_core::relation::{Pose, RelationConfig, relation};
 use ctrail_core::rng::Pcg32;
 use ctrail_core::trust::{self, FreshTrust, RelationVotes, TrustConfig, TrustPair, TrustTable, UpdateMode};
@@ -20,14 +29,19 @@ const REPLY: &[u8] = b"Action: Turn-Left\nRelation: [(659, 992, RightAhead), (65
 
 fn run() -> Result<f32, i32> {
     let oracle = RelationConfig::default();
-    let ego = Pose { x: 408.13, y: 0.0, heading: 0.0 };
+    let ego = Pose {
+        x: 408.13,
+        y: 0.0,
+        heading: 0.0,
+    };
     if relation(ego, 422.72, 4.0, &oracle) != Ok(Relation::RightAhead) {
         return Err(2);
     }
     if relation(ego, 442.23, 0.0, &oracle) != Ok(Relation::Ahead) {
         return Err(3);
     }
-    let reply: Reply = parse_reply(REPLY, 659, &[992, 712], &ParseConfig::default()).map_err(|_| 4)?;
+    let reply: Reply =
+        parse_reply(REPLY, 659, &[992, 712], &ParseConfig::default()).map_err(|_| 4)?;
     if reply.action != Ok(Action::LaneLeft) || !reply.is_clean() {
         return Err(5);
     }
@@ -36,9 +50,20 @@ fn run() -> Result<f32, i32> {
     votes.add(reply.relation_of(992).ok_or(6)?);
     let c992 = trust::commonsense_trust(&votes, 1, &config).map_err(|_| 7)?;
     let mut table: TrustTable = TrustTable::new();
-    let fresh = [FreshTrust { id: 992, trust: TrustPair { llm: c992, kin: 1.0 } }];
-    table.update(&fresh, 1.0, UpdateMode::Adaptive, &config).map_err(|_| 8)?;
-    let c0i = table.relation_trust(992, &config).ok_or(9)?.map_err(|_| 9)?;
+    let fresh = [FreshTrust {
+        id: 992,
+        trust: TrustPair {
+            llm: c992,
+            kin: 1.0,
+        },
+    }];
+    table
+        .update(&fresh, 1.0, UpdateMode::Adaptive, &config)
+        .map_err(|_| 8)?;
+    let c0i = table
+        .relation_trust(992, &config)
+        .ok_or(9)?
+        .map_err(|_| 9)?;
     let c_t = trust::scalar_trust(&[c0i], 1.0, &config).map_err(|_| 10)?;
 
     let policy_config = PolicyConfig::default();
@@ -53,6 +78,13 @@ fn run() -> Result<f32, i32> {
     if !(0.999..=1.001).contains(&sum) {
         return Err(14);
     }
+    #[cfg(feature = "control-panic")]
+    {
+        // One reachable panic: the link must fail (the control of .ci/nostd-link.sh).
+        let slots = [c_t; 2];
+        return Ok(slots[core::hint::black_box(2usize)]);
+    }
+    #[cfg(not(feature = "control-panic"))]
     Ok(c_t)
 }
 
@@ -76,7 +108,11 @@ pub unsafe extern "C" fn _start() -> ! {
 extern "C" fn start_rust() -> ! {
     let code = match run() {
         Ok(c_t) => {
-            let _ = writeln!(Stdout, "ctrail-core linked bare (no std, no alloc, no libc): C_t = {c_t:.4}");
+            let _ = writeln!(
+                Stdout,
+                "ctrail-core linked bare (no std, no alloc, no libc, no reachable panic): C_t bits {:#010x}",
+                c_t.to_bits()
+            );
             0
         }
         Err(code) => {
@@ -87,9 +123,15 @@ extern "C" fn start_rust() -> ! {
     sys::exit(code)
 }
 
+/// Calls a symbol nothing defines: a reachable panic fails the link.
 #[panic_handler]
 fn panic(_: &core::panic::PanicInfo) -> ! {
-    sys::exit(101)
+    unsafe extern "C" {
+        /// Defined nowhere: a reference to it is a reachable panic.
+        fn ctrail_panic_is_reachable() -> !;
+    }
+    // SAFETY: never runs; a program with a path here does not link.
+    unsafe { ctrail_panic_is_reachable() }
 }
 
 /// The personality routine the precompiled `core` refers to; never called
