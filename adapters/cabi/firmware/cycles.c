@@ -5,8 +5,10 @@
  * then an 8-vehicle and a 16-neighbour scene. Per cycle it prints one
  * `result` line (action, C_t bits, FNV-1a hash of the whole plan), which
  * the runner compares between host and MCU, and on the MCU the counts:
- * `instructions`, `stack_peak_bytes`. Nothing here formats a float: the
- * figures are integers and bit patterns. */
+ * `instructions` (the cycle: update, recall and plan), `recall_instructions`,
+ * `plan_instructions`, `stack_peak_bytes` (the deepest of the three calls),
+ * and each call's own. Nothing here formats a float: the figures are
+ * integers and bit patterns. */
 #include "ctrail.h"
 #include "probe.h"
 
@@ -41,6 +43,12 @@ static void put_hex(uint64_t v, int digits) {
     probe_write(out);
 }
 
+/* A status after a space: 0 or a negative CTRAIL_ERR_ code. */
+static void put_status(int32_t status) {
+    probe_write(status < 0 ? " -" : " ");
+    put_u64((uint64_t)(status < 0 ? -(int64_t)status : status));
+}
+
 /* `name value` on a line of its own. */
 static void put_line(const char *name, uint64_t value) {
     probe_write(name);
@@ -58,7 +66,7 @@ static uint32_t float_bits(float f) {
 }
 
 /* FNV-1a over the plan's 136 bytes (no padding: the layout is pinned). */
-static uint64_t plan_hash(const ctrail_plan *plan) {
+static uint64_t plan_hash(const ctrail_plan_result *plan) {
     const unsigned char *bytes = (const unsigned char *)plan;
     uint64_t h = 0xcbf29ce484222325ull;
     for (size_t k = 0; k < sizeof *plan; k++) {
@@ -108,14 +116,27 @@ static void dense_scene(ctrail_observation *o, uint32_t neighbours, uint64_t ste
 
 static int cycle_number;
 
-/* One measured ctrail_plan_step; prints its counts (MCU) and its result
- * line. Returns the status. */
-static int32_t measured_step(const char *name, const ctrail_observation *obs, const ctrail_text *replies,
-                             size_t count, float reward, bool deadline_missed) {
-    ctrail_plan plan = {0};
+static uint64_t max_u64(uint64_t a, uint64_t b) { return a > b ? a : b; }
+
+/* One measured cycle through the three calls (ctrail_update unless
+ * `reward` is NaN, ctrail_recall, ctrail_plan); prints its counts (MCU)
+ * and its result line. Returns 0 when every call succeeded. */
+static int measured_cycle(const char *name, const ctrail_observation *obs, const ctrail_text *replies,
+                          size_t count, float reward, bool deadline_missed) {
+    ctrail_plan_result plan = {0};
+    probe_cost update = {0, 0};
+    int32_t status = CTRAIL_OK;
+    if (reward == reward) {
+        probe_start();
+        status = ctrail_update(storage, sizeof storage, obs, reward);
+        update = probe_stop();
+    }
     probe_start();
-    int32_t status = ctrail_plan_step(storage, sizeof storage, obs, replies, count, reward, deadline_missed, &plan);
-    probe_cost cost = probe_stop();
+    int32_t recalled = ctrail_recall(storage, sizeof storage, obs, replies, count, NULL);
+    probe_cost recall = probe_stop();
+    probe_start();
+    int32_t planned = ctrail_plan(storage, sizeof storage, deadline_missed, &plan);
+    probe_cost search = probe_stop();
     probe_write("cycle ");
     put_u64((uint64_t)cycle_number);
     probe_write(" ");
@@ -126,13 +147,21 @@ static int32_t measured_step(const char *name, const ctrail_observation *obs, co
     put_u64(count);
     probe_write("\n");
     if (probe_counts()) {
-        put_line("instructions", cost.instructions);
-        put_line("stack_peak_bytes", cost.stack_bytes);
+        put_line("instructions", update.instructions + recall.instructions + search.instructions);
+        put_line("update_instructions", update.instructions);
+        put_line("recall_instructions", recall.instructions);
+        put_line("plan_instructions", search.instructions);
+        put_line("stack_peak_bytes", max_u64(update.stack_bytes, max_u64(recall.stack_bytes, search.stack_bytes)));
+        put_line("update_stack_bytes", update.stack_bytes);
+        put_line("recall_stack_bytes", recall.stack_bytes);
+        put_line("plan_stack_bytes", search.stack_bytes);
     }
     probe_write("result ");
     put_u64((uint64_t)cycle_number);
-    probe_write(" status ");
-    put_u64((uint64_t)(uint32_t)status);
+    probe_write(" status");
+    put_status(status);
+    put_status(recalled);
+    put_status(planned);
     probe_write(" action ");
     put_u64(plan.action);
     probe_write(" c_t ");
@@ -146,7 +175,19 @@ static int32_t measured_step(const char *name, const ctrail_observation *obs, co
     put_hex(plan_hash(&plan), 16);
     probe_write("\n");
     cycle_number++;
-    return status;
+    return status != CTRAIL_OK || recalled != CTRAIL_OK || planned != CTRAIL_OK;
+}
+
+/* A fresh planner with the defaults, its stack measured (MCU). */
+static int measured_init(uint64_t seed) {
+    probe_start();
+    int32_t status = ctrail_planner_init(storage, sizeof storage, seed);
+    probe_cost cost = probe_stop();
+    if (probe_counts()) {
+        put_line("init_instructions", cost.instructions);
+        put_line("init_stack_bytes", cost.stack_bytes);
+    }
+    return status != CTRAIL_OK;
 }
 
 static float not_a_number(void) {
@@ -176,16 +217,16 @@ int cycles_main(void) {
     ctrail_observation obs;
     int failed = 0;
 
-    if (ctrail_planner_init(storage, sizeof storage, 7) != CTRAIL_OK) return 4;
+    if (measured_init(7)) return 4;
     for (uint64_t step = 0; step < 3; step++) {
         smoke_scene(&obs, step);
-        failed |= measured_step("smoke", &obs, replies, 3, step == 0 ? not_a_number() : 0.8f, false) != 0;
+        failed |= measured_cycle("smoke", &obs, replies, 3, step == 0 ? not_a_number() : 0.8f, false) != 0;
     }
     ctrail_text none[1] = {{NULL, 0}};
     smoke_scene(&obs, 3);
-    failed |= measured_step("smoke-no-answer", &obs, none, 1, 0.8f, false) != 0;
+    failed |= measured_cycle("smoke-no-answer", &obs, none, 1, 0.8f, false) != 0;
     smoke_scene(&obs, 4);
-    failed |= measured_step("smoke-deadline", &obs, replies, 1, 0.8f, true) != 0;
+    failed |= measured_cycle("smoke-deadline", &obs, replies, 1, 0.8f, true) != 0;
 
     const char *faster = "Action: Faster\nRelation: [(659, 1, Back)]";
     size_t faster_len = 0;
@@ -197,10 +238,10 @@ int cycles_main(void) {
     static const uint32_t sizes[2] = {7, 16};
     static const char *const names[2] = {"dense-8-vehicles", "dense-16-neighbours"};
     for (int s = 0; s < 2; s++) {
-        if (ctrail_planner_init(storage, sizeof storage, 3) != CTRAIL_OK) return 5;
+        if (measured_init(3)) return 5;
         for (uint64_t step = 0; step < 3; step++) {
             dense_scene(&obs, sizes[s], step);
-            failed |= measured_step(names[s], &obs, replies, 5, step == 0 ? not_a_number() : 0.8f, false) != 0;
+            failed |= measured_cycle(names[s], &obs, replies, 5, step == 0 ? not_a_number() : 0.8f, false) != 0;
         }
     }
     put_line("cycles", (uint64_t)cycle_number);

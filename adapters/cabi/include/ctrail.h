@@ -2,11 +2,26 @@
  * planning with LLM commonsense (C-TRAIL). Link libctrail_cabi.a.
  *
  * No allocation: the planner lives in storage the caller owns, of
- * ctrail_planner_size() bytes aligned to ctrail_planner_align(). One call
- * per planning cycle, ctrail_plan_step(): update with the reward of the
- * step that led to this observation (NAN on an episode's first cycle),
- * parse the LLM's replies, recall, plan. Every input is checked; a
- * negative status says what was wrong. Units m, m/s, m/s^2, rad, s. */
+ * ctrail_planner_size() bytes aligned to ctrail_planner_align(). A planning
+ * cycle is ctrail_update() (the reward of the step that led to this
+ * observation; skip it on an episode's first cycle), ctrail_recall() (the
+ * LLM's replies), ctrail_plan(); ctrail_plan_step() does the three in one
+ * call. Every input is checked; a negative status says what was wrong, and
+ * no input can make a call panic (the MCU runner's link proves it). Units
+ * m, m/s, m/s^2, rad, s.
+ *
+ * Memory and stack, measured on an emulated Cortex-M4F (thumbv7em, QEMU
+ * mps2-an386, `bash .ci/mcu.sh`; the figures of its last run are in the
+ * README's figures table):
+ *   storage                 ctrail_planner_size() bytes, one per planner
+ *   ctrail_config_default   no storage, < 100 bytes of stack
+ *   ctrail_planner_init*    see CTRAIL_STACK_INIT
+ *   ctrail_update           see CTRAIL_STACK_CYCLE (far less in practice)
+ *   ctrail_recall           see CTRAIL_STACK_CYCLE
+ *   ctrail_plan             see CTRAIL_STACK_CYCLE
+ *   ctrail_plan_step        see CTRAIL_STACK_CYCLE
+ * The stack needed does not grow with the number of vehicles: every
+ * capacity is fixed. */
 #ifndef CTRAIL_H
 #define CTRAIL_H
 
@@ -21,6 +36,7 @@ extern "C" {
 #define CTRAIL_NEIGHBOURS 32
 #define CTRAIL_MAX_REPLIES 8
 #define CTRAIL_PREDICTED 5
+#define CTRAIL_MAX_DEPTH 32
 
 #define CTRAIL_OK 0
 #define CTRAIL_ERR_NULL (-1)             /* a required pointer was null or misaligned */
@@ -28,9 +44,44 @@ extern "C" {
 #define CTRAIL_ERR_TOO_MANY_REPLIES (-3) /* more than CTRAIL_MAX_REPLIES */
 #define CTRAIL_ERR_OBSERVATION (-4)      /* bad scenario, count or number */
 #define CTRAIL_ERR_PLANNER (-5)          /* the planner refused the observation */
+#define CTRAIL_ERR_CONFIG (-6)           /* a configuration field out of its domain */
+#define CTRAIL_ERR_NO_RECALL (-7)        /* ctrail_plan() without a ctrail_recall() first */
+
+/* Ablation bits of ctrail_config.ablation (the paper's ablation rows). */
+#define CTRAIL_WITHOUT_TRUST 1u           /* C_t fixed at 1 */
+#define CTRAIL_WITHOUT_DIRICHLET 2u       /* UCB1 instead of trust-aware PUCT */
+#define CTRAIL_WITHOUT_ADAPTIVE_UPDATE 4u /* fresh trust only, no EMA */
 
 enum ctrail_scenario { CTRAIL_HIGHWAY = 0, CTRAIL_MERGE = 1, CTRAIL_ROUNDABOUT = 2, CTRAIL_INTERSECTION = 3 };
 enum ctrail_action { CTRAIL_LANE_LEFT = 0, CTRAIL_IDLE = 1, CTRAIL_LANE_RIGHT = 2, CTRAIL_FASTER = 3, CTRAIL_SLOWER = 4 };
+
+/* The planner's configuration (SPEC §3-§8). Fill it with
+ * ctrail_config_default(), then change what you need. */
+typedef struct ctrail_config { /* 92 bytes */
+    uint32_t simulations; /* K, at least 1 (50) */
+    uint32_t depth;       /* cut-off depth, 1 to CTRAIL_MAX_DEPTH (10) */
+    float gamma;          /* discount (0.99) */
+    float tau;            /* a simulation stops once gamma^d < tau (0.01) */
+    float lambda;         /* PUCT's prior weight (1) */
+    float c_uct;          /* UCB1's exploration constant (sqrt 2) */
+    float trust_floor;    /* below this C_t the plan degrades to UCB1 (0.05) */
+    float alpha_llm;      /* entropy penalty of commonsense trust, SPEC §3 (0.3) */
+    float weights[4];     /* speed, acceleration, heading, lane weights, SPEC §4 (0.25) */
+    float lambda_acc;     /* acceleration sensitivity, SPEC §4 (0.5) */
+    float v_max;          /* speed normaliser, m/s, SPEC §4 (40) */
+    float eta;            /* gate threshold, SPEC §5 (0.8) */
+    float kappa;          /* gate steepness, SPEC §5 (20) */
+    float gamma_decay;    /* slowest trust decay, SPEC §6 (0.95) */
+    float c0;             /* prior trust, SPEC §6 (0.5) */
+    float kappa_r;        /* reward sensitivity of the decay, SPEC §6 (5) */
+    float eps;            /* floor of every action's share, SPEC §7 (0.1) */
+    float beta;           /* trust sharpening, SPEC §7 (1.5) */
+    float gamma_diri;     /* EMA weight of the Dirichlet target, SPEC §7 (0.3) */
+    uint8_t profile;      /* 0: ctrail (the only profile so far) */
+    uint8_t use_mean;     /* the prior: 0 a Dirichlet draw, 1 its mean */
+    uint8_t ablation;     /* CTRAIL_WITHOUT_* bits */
+    uint8_t reserved;     /* zero */
+} ctrail_config;
 
 typedef struct ctrail_vehicle { /* 36 bytes; lane 0 is the leftmost */
     uint32_t id;
@@ -57,11 +108,22 @@ typedef struct ctrail_text { /* one reply: len bytes, not NUL-terminated */
     size_t len;
 } ctrail_text;
 
+typedef struct ctrail_recall_report { /* 32 bytes: what a recall found */
+    uint64_t cycle;
+    float c_t;               /* scalar trust C_t, SPEC §6.6 */
+    float c_llm;             /* mean fresh commonsense trust, SPEC §3 */
+    float c_kin;             /* feasibility of the majority action, SPEC §6.5 */
+    uint16_t queries;        /* replies taken, failed ones included */
+    uint16_t valid_answers;  /* replies with a valid action or relation */
+    uint8_t majority_action; /* enum ctrail_action, 255 for none */
+    uint8_t reserved[7];
+} ctrail_recall_report;
+
 typedef struct ctrail_pose {
     float x, y, heading;
 } ctrail_pose;
 
-typedef struct ctrail_plan { /* 136 bytes */
+typedef struct ctrail_plan_result { /* 136 bytes */
     uint8_t action;          /* enum ctrail_action */
     uint8_t rule;            /* 0 trust-aware PUCT, 1 UCB1 */
     uint8_t degraded;        /* 0 none, 1 no valid answer, 2 low trust, 3 deadline missed */
@@ -72,18 +134,33 @@ typedef struct ctrail_plan { /* 136 bytes */
     float q[5];
     ctrail_pose predicted[CTRAIL_PREDICTED];
     uint64_t cycle;
-} ctrail_plan;
+} ctrail_plan_result;
 
+_Static_assert(sizeof(ctrail_config) == 92, "ctrail_config layout");
 _Static_assert(sizeof(ctrail_vehicle) == 36, "ctrail_vehicle layout");
 _Static_assert(sizeof(ctrail_observation) == 1216, "ctrail_observation layout");
-_Static_assert(sizeof(ctrail_plan) == 136, "ctrail_plan layout");
+_Static_assert(sizeof(ctrail_recall_report) == 32, "ctrail_recall_report layout");
+_Static_assert(sizeof(ctrail_plan_result) == 136, "ctrail_plan_result layout");
 
+/* The storage one planner needs. */
 size_t ctrail_planner_size(void);
 size_t ctrail_planner_align(void);
+/* The core's defaults into *out. */
+int32_t ctrail_config_default(ctrail_config *out);
+/* A fresh planner (a new episode) in storage; config NULL for the defaults. */
+int32_t ctrail_planner_init_with(void *storage, size_t size, const ctrail_config *config, uint64_t seed);
 int32_t ctrail_planner_init(void *storage, size_t size, uint64_t seed);
+/* The [0, 1] reward of the step that led to obs (SPEC §6.3). */
+int32_t ctrail_update(void *planner, size_t size, const ctrail_observation *obs, float reward);
+/* The replies to obs become trust (SPEC §3-§7); out may be NULL. */
+int32_t ctrail_recall(void *planner, size_t size, const ctrail_observation *obs,
+                      const ctrail_text *replies, size_t reply_count, ctrail_recall_report *out);
+/* The search (SPEC §7-§8) for the last recall's observation. */
+int32_t ctrail_plan(void *planner, size_t size, bool deadline_missed, ctrail_plan_result *out);
+/* update (unless reward is NAN), recall and plan in one call. */
 int32_t ctrail_plan_step(void *planner, size_t size, const ctrail_observation *obs,
                          const ctrail_text *replies, size_t reply_count, float reward,
-                         bool deadline_missed, ctrail_plan *out);
+                         bool deadline_missed, ctrail_plan_result *out);
 
 #ifdef __cplusplus
 }

@@ -67,7 +67,7 @@ static void *dense_cycle(void *status) {
         replies[k].bytes = (const uint8_t *)reply;
         replies[k].len = strlen(reply);
     }
-    ctrail_plan plan;
+    ctrail_plan_result plan;
     *(int32_t *)status = ctrail_plan_step(storage, sizeof storage, &o, replies, 5, NAN, false, &plan);
     return NULL;
 }
@@ -86,7 +86,7 @@ int main(void) {
         {NULL, 0},
     };
     ctrail_observation obs;
-    ctrail_plan plan;
+    ctrail_plan_result plan;
     for (uint64_t step = 0; step < 3; step++) {
         scene(&obs, step);
         float reward = step == 0 ? NAN : 0.8f;
@@ -122,9 +122,9 @@ int main(void) {
     CHECK(23, plan.rule == 1 && plan.degraded == 3);
 
     /* Refusals. */
-    ctrail_plan untouched;
+    ctrail_plan_result untouched;
     memset(&untouched, 0xAB, sizeof untouched);
-    ctrail_plan probe = untouched;
+    ctrail_plan_result probe = untouched;
     CHECK(30, ctrail_planner_init(NULL, sizeof storage, 1) == CTRAIL_ERR_NULL);
     CHECK(31, ctrail_planner_init(storage, 16, 1) == CTRAIL_ERR_STORAGE);
     CHECK(32, ctrail_planner_init(storage + 1, sizeof storage - 1, 1) == CTRAIL_ERR_STORAGE);
@@ -149,6 +149,49 @@ int main(void) {
     scene(&obs, 5);
     CHECK(41, ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, 0.8f, false, &plan) == CTRAIL_OK);
     CHECK(42, plan.action <= CTRAIL_SLOWER && plan.degraded == 0);
+    /* Configuration: the defaults, a refused one, a smaller K. */
+    ctrail_config config;
+    CHECK(60, ctrail_config_default(NULL) == CTRAIL_ERR_NULL);
+    CHECK(61, ctrail_config_default(&config) == CTRAIL_OK);
+    CHECK(62, config.simulations == 50 && config.depth == 10 && config.profile == 0 && config.ablation == 0);
+    ctrail_config bad = config;
+    bad.depth = 0;
+    CHECK(63, ctrail_planner_init_with(storage, sizeof storage, &bad, 1) == CTRAIL_ERR_CONFIG);
+    bad = config;
+    bad.eta = NAN;
+    CHECK(64, ctrail_planner_init_with(storage, sizeof storage, &bad, 1) == CTRAIL_ERR_CONFIG);
+    config.simulations = 10;
+    CHECK(65, ctrail_planner_init_with(storage, sizeof storage, &config, 7) == CTRAIL_OK);
+    CHECK(66, ctrail_plan(storage, sizeof storage, false, &plan) == CTRAIL_ERR_NO_RECALL);
+    scene(&obs, 0);
+    ctrail_recall_report report;
+    CHECK(67, ctrail_recall(storage, sizeof storage, &obs, replies, 3, &report) == CTRAIL_OK);
+    CHECK(68, report.queries == 3 && report.valid_answers == 1 && report.majority_action == CTRAIL_LANE_LEFT);
+    CHECK(69, report.c_t > 0.0f && report.c_t <= 1.0f && report.cycle == 0);
+    CHECK(70, ctrail_plan(storage, sizeof storage, false, &plan) == CTRAIL_OK);
+    CHECK(71, plan.visits[0] + plan.visits[1] + plan.visits[2] + plan.visits[3] + plan.visits[4] == 10);
+    CHECK(72, plan.c_t == report.c_t);
+    CHECK(73, ctrail_plan(storage, sizeof storage, false, &plan) == CTRAIL_ERR_NO_RECALL);
+
+    /* The three calls are the one-call step, bit for bit. */
+    static _Alignas(16) unsigned char other[sizeof storage];
+    CHECK(80, ctrail_planner_init(storage, sizeof storage, 11) == CTRAIL_OK);
+    CHECK(81, ctrail_planner_init(other, sizeof other, 11) == CTRAIL_OK);
+    for (uint64_t step = 0; step < 3; step++) {
+        ctrail_plan_result one, three;
+        scene(&obs, step);
+        float reward = step == 0 ? NAN : 0.6f;
+        CHECK(82, ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, reward, false, &one) == CTRAIL_OK);
+        if (step > 0) {
+            CHECK(83, ctrail_update(other, sizeof other, &obs, reward) == CTRAIL_OK);
+        }
+        CHECK(84, ctrail_recall(other, sizeof other, &obs, replies, 3, NULL) == CTRAIL_OK);
+        CHECK(85, ctrail_plan(other, sizeof other, false, &three) == CTRAIL_OK);
+        CHECK(86, memcmp(&one, &three, sizeof one) == 0);
+    }
+    CHECK(87, ctrail_update(other, sizeof other, NULL, 0.5f) == CTRAIL_ERR_NULL);
+    CHECK(88, ctrail_update(other, sizeof other, &obs, INFINITY) == CTRAIL_ERR_OBSERVATION);
+
     /* The stack a call needs. */
     CHECK(50, ctrail_planner_init(storage, sizeof storage, 3) == CTRAIL_OK);
     pthread_attr_t attr;
