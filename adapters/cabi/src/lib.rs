@@ -137,6 +137,11 @@ pub struct CtrailConfig {
     pub reserved: u8,
 }
 
+/// `value` when `on`, else 0.
+const fn bit(on: bool, value: u8) -> u8 {
+    if on { value } else { 0 }
+}
+
 impl CtrailConfig {
     /// The fields of the core's `config` and `ablation`.
     fn from_core(config: &Config, ablation: Ablation) -> Self {
@@ -163,15 +168,18 @@ impl CtrailConfig {
             gamma_diri: p.gamma_diri,
             profile: 0,
             use_mean: u8::from(p.use_mean),
-            ablation: u8::from(ablation.without_trust) * CTRAIL_WITHOUT_TRUST
-                | u8::from(ablation.without_dirichlet) * CTRAIL_WITHOUT_DIRICHLET
-                | u8::from(ablation.without_adaptive_update) * CTRAIL_WITHOUT_ADAPTIVE_UPDATE,
+            ablation: bit(ablation.without_trust, CTRAIL_WITHOUT_TRUST)
+                | bit(ablation.without_dirichlet, CTRAIL_WITHOUT_DIRICHLET)
+                | bit(
+                    ablation.without_adaptive_update,
+                    CTRAIL_WITHOUT_ADAPTIVE_UPDATE,
+                ),
             reserved: 0,
         }
     }
 
     /// The core's configuration and ablation, or [`CTRAIL_ERR_CONFIG`].
-    fn to_core(&self) -> Result<(Config, Ablation), i32> {
+    fn to_core(self) -> Result<(Config, Ablation), i32> {
         let floats = [
             self.gamma,
             self.tau,
