@@ -37,6 +37,30 @@ pub trait PlanningModel: WorldModel {
     fn from_observation<const N: usize>(observation: &Observation<N>) -> Result<Self, Self::Error>;
     /// The same road and ego with no other vehicle.
     fn without_traffic(&self) -> Self;
+    /// Builds the model of `observation` into `slot`, reusing the memory of
+    /// the model it holds. The default builds a new model and moves it in;
+    /// the simulator's rebuilds in place, so that no world is built on the
+    /// stack (issue 14's stack bound). On an error `slot` may hold a part.
+    fn build_into<const N: usize>(
+        slot: &mut Option<Self>,
+        observation: &Observation<N>,
+    ) -> Result<(), Self::Error> {
+        *slot = Some(Self::from_observation(observation)?);
+        Ok(())
+    }
+    /// Makes `slot` a copy of `source`, in place when it holds a model.
+    fn fork_into<'a>(slot: &'a mut Option<Self>, source: &Self) -> &'a mut Self {
+        let fresh = slot.is_none();
+        let model = slot.get_or_insert_with(|| source.clone());
+        if !fresh {
+            model.clone_from(source);
+        }
+        model
+    }
+    /// Makes `slot` [`PlanningModel::without_traffic`] of `source`.
+    fn alone_into<'a>(slot: &'a mut Option<Self>, source: &Self) -> &'a mut Self {
+        slot.insert(source.without_traffic())
+    }
     /// The ego's state (SPEC §4).
     fn ego_state(&self) -> KinematicState;
     /// A vehicle's state, if it is in the model.
@@ -197,8 +221,9 @@ pub struct UpdateReport {
     pub ego_consistency: Option<f32>,
 }
 
-struct Cycle<M> {
-    model: M,
+/// What `recall` leaves for `plan` (the model itself stays in the
+/// planner's `model`).
+struct Cycle {
     sequence: u64,
     c_t: f32,
     no_valid_answer: bool,
@@ -218,8 +243,14 @@ pub struct Planner<
     tree: Tree<NODES>,
     cycle: u64,
     reward: Option<f32>,
-    current: Option<Cycle<M>>,
+    current: Option<Cycle>,
     predicted_ego: Option<KinematicState>,
+    /// The world model of the current cycle, rebuilt in place by `recall`.
+    model: Option<M>,
+    /// A second world the search forks into for every simulation, and
+    /// feasibility and the prediction step: the planner's memory, not the
+    /// stack (issue 14).
+    scratch: Option<M>,
 }
 
 impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> {
@@ -237,6 +268,8 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
             reward: None,
             current: None,
             predicted_ego: None,
+            model: None,
+            scratch: None,
         }
     }
 
@@ -259,15 +292,18 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
     }
 
     /// Recall: this cycle's answers (`None` for a query that failed) become
-    /// trust and the Dirichlet concentration (SPEC §3–§7).
+    /// trust and the Dirichlet concentration (SPEC §3–§7). The world model
+    /// is rebuilt in the planner's memory; a failed recall drops the cycle
+    /// a previous recall left for `plan`, and changes nothing else.
     pub fn recall<const T: usize>(
         &mut self,
         observation: &Observation<N>,
         answers: &[Option<Reply<T>>],
     ) -> Result<TrustReport<N>, PlanError<M::Error>> {
         observation.validate().map_err(PlanError::Invalid)?;
-        let model = M::from_observation(observation).map_err(PlanError::Model)?;
-        self.recall_with_model(model, observation, answers)
+        self.current = None;
+        M::build_into(&mut self.model, observation).map_err(PlanError::Model)?;
+        self.recall_built(observation, answers)
     }
 
     /// [`Planner::recall`] with a world model the caller already has — the
@@ -281,6 +317,20 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         answers: &[Option<Reply<T>>],
     ) -> Result<TrustReport<N>, PlanError<M::Error>> {
         observation.validate().map_err(PlanError::Invalid)?;
+        self.current = None;
+        self.model = Some(model);
+        self.recall_built(observation, answers)
+    }
+
+    /// Recall over the model in `self.model`.
+    fn recall_built<const T: usize>(
+        &mut self,
+        observation: &Observation<N>,
+        answers: &[Option<Reply<T>>],
+    ) -> Result<TrustReport<N>, PlanError<M::Error>> {
+        let Some(model) = self.model.as_ref() else {
+            return Err(PlanError::NoRecall);
+        };
         let queries = u16::try_from(answers.len()).map_err(|_| PlanError::TooManyAnswers)?;
         let cfg = &self.config;
         let ego = observation.ego;
@@ -360,7 +410,8 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
 
         let majority_action = action_votes.majority();
         let c_kin = match majority_action {
-            Some(a) => action_feasibility(&model, a, &cfg.trust).map_err(PlanError::Trust)?,
+            Some(a) => action_feasibility_in(model, &mut self.scratch, a, &cfg.trust)
+                .map_err(PlanError::Trust)?,
             None => 0.0,
         };
 
@@ -421,7 +472,6 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         };
         self.table = table;
         self.current = Some(Cycle {
-            model,
             sequence: observation.sequence,
             c_t,
             no_valid_answer,
@@ -445,7 +495,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
     /// Plan: draws `π` (SPEC §7) and searches (SPEC §8). `deadline_missed`
     /// is the caller's word that the LLM did not answer in time.
     pub fn plan(&mut self, deadline_missed: bool) -> Result<Plan, PlanError<M::Error>> {
-        let Some(current) = self.current.as_ref() else {
+        let (Some(current), Some(model)) = (self.current.as_ref(), self.model.as_ref()) else {
             return Err(PlanError::NoRecall);
         };
         let cfg = &self.config;
@@ -465,19 +515,20 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         };
         let prior = policy::restricted(
             &self.policy.pi(&mut self.rng, &cfg.policy),
-            current.model.actions(),
+            model.actions(),
         );
         let guidance = Guidance {
             rule,
             prior,
             trust: current.c_t,
         };
+        let next = M::fork_into(&mut self.scratch, model);
         let report = self
             .tree
-            .search(&current.model, &guidance, &cfg.search, &mut self.rng)
+            .search_in(model, next, &guidance, &cfg.search, &mut self.rng)
             .map_err(PlanError::Search)?;
 
-        let mut next = current.model.clone();
+        next.clone_from(model);
         next.step(report.choice);
         // SPEC §6.2: a prediction is for the next cycle only; a vehicle the
         // model does not hold now has none, so on its return `P = O`.
@@ -534,16 +585,27 @@ pub fn action_feasibility<M: PlanningModel>(
     action: Action,
     config: &trust::TrustConfig,
 ) -> Result<f32, TrustError> {
-    let mut alone = model.without_traffic();
-    let start_lane = alone.ego_state().lane;
-    alone.step(action);
-    let mut predicted = alone.ego_state();
+    action_feasibility_in(model, &mut None, action, config)
+}
+
+/// [`action_feasibility`] stepping both worlds, one after the other, in
+/// `scratch` (the planner's memory, not the stack).
+pub fn action_feasibility_in<M: PlanningModel>(
+    model: &M,
+    scratch: &mut Option<M>,
+    action: Action,
+    config: &trust::TrustConfig,
+) -> Result<f32, TrustError> {
+    let world = M::alone_into(scratch, model);
+    let start_lane = world.ego_state().lane;
+    world.step(action);
+    let mut predicted = world.ego_state();
     predicted.lane = match action {
         Action::LaneLeft => start_lane - 1,
         Action::LaneRight => start_lane + 1,
         _ => predicted.lane,
     };
-    let mut real = model.clone();
+    let real = M::fork_into(scratch, model);
     real.step(action);
     trust::kinematic_trust(&predicted, &real.ego_state(), config)
 }

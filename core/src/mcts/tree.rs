@@ -197,10 +197,28 @@ impl<const NODES: usize> Tree<NODES> {
     }
 
     /// Runs `config.simulations` simulations from `root` and reports the
-    /// choice (SPEC §8). The arena is cleared first.
+    /// choice (SPEC §8). The arena is cleared first. The simulations fork
+    /// `root` into one copy on the stack; [`Tree::search_in`] takes that
+    /// copy from the caller instead.
     pub fn search<M: WorldModel, R: Rng + ?Sized>(
         &mut self,
         root: &M,
+        guidance: &Guidance,
+        config: &SearchConfig,
+        rng: &mut R,
+    ) -> Result<SearchReport, SearchError> {
+        let mut scratch = root.clone();
+        self.search_in(root, &mut scratch, guidance, config, rng)
+    }
+
+    /// [`Tree::search`] forking `root` into `scratch` (any model of the
+    /// same kind: it is overwritten with [`Clone::clone_from`]) for every
+    /// simulation, so that no world is copied onto the stack: the planner
+    /// keeps `scratch` in its own memory (issue 14's stack bound).
+    pub fn search_in<M: WorldModel, R: Rng + ?Sized>(
+        &mut self,
+        root: &M,
+        scratch: &mut M,
         guidance: &Guidance,
         config: &SearchConfig,
         rng: &mut R,
@@ -246,7 +264,8 @@ impl<const NODES: usize> Tree<NODES> {
             reward: 0.0,
         }; MAX_DEPTH];
         for _ in 0..config.simulations {
-            let mut model = root.clone();
+            let model = &mut *scratch;
+            model.clone_from(root);
             let mut node = 0u32;
             let mut steps = 0usize;
             let mut discount = 1.0f32;
@@ -274,12 +293,19 @@ impl<const NODES: usize> Tree<NODES> {
                 if !self.expand(node, action) {
                     refused = refused.saturating_add(1);
                 }
-                leaf_value = rollout(&mut model, steps, depth, discount, config, allowed, rng);
+                leaf_value = rollout(model, steps, depth, discount, config, allowed, rng);
                 break;
             }
             self.backpropagate(path.get(..steps).unwrap_or(&[]), leaf_value, config.gamma);
         }
-        Ok(self.report(root, guidance, config.simulations, refused, allowed))
+        Ok(self.report(
+            root,
+            scratch,
+            guidance,
+            config.simulations,
+            refused,
+            allowed,
+        ))
     }
 
     fn select(
@@ -354,6 +380,7 @@ impl<const NODES: usize> Tree<NODES> {
     fn report<M: WorldModel>(
         &self,
         root: &M,
+        scratch: &mut M,
         guidance: &Guidance,
         simulations: u32,
         refused: u32,
@@ -375,19 +402,21 @@ impl<const NODES: usize> Tree<NODES> {
             simulations,
             refused_expansions: refused,
             nodes: u32::try_from(self.nodes.len()).unwrap_or(u32::MAX),
-            predicted: self.principal_variation(root, allowed),
+            predicted: self.principal_variation(root, scratch, allowed),
         }
     }
 
     /// Follows the most-visited path from the root for up to
-    /// [`PREDICTED_STEPS`] steps, continuing with `IDLE` past the tree.
+    /// [`PREDICTED_STEPS`] steps, continuing with `IDLE` past the tree
+    /// (stepping `root` forked into `model`).
     fn principal_variation<M: WorldModel>(
         &self,
         root: &M,
+        model: &mut M,
         allowed: ActionSet,
     ) -> heapless::Vec<PredictedStep, PREDICTED_STEPS> {
         let mut predicted = heapless::Vec::new();
-        let mut model = root.clone();
+        model.clone_from(root);
         let mut node = Some(0u32);
         for _ in 0..PREDICTED_STEPS {
             let here = node

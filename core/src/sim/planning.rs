@@ -14,8 +14,8 @@ use super::regulation::Regulation;
 use super::reward::{MergeRules, RoundaboutRules, Rules};
 use super::road::{LaneId, LaneIndex, Route};
 use super::scenario::{
-    self, HIGHWAY_NODES, HighwayConfig, highway_world, initial_timer, intersection_road,
-    intersection_rules, merge_road, roundabout_road,
+    self, HIGHWAY_NODES, HighwayConfig, highway_road_into, initial_timer, intersection_road_into,
+    intersection_rules, merge_road_into, roundabout_road_into,
 };
 use super::setup::{ROUNDABOUT_DURATION, sim_config};
 use super::{SimError, Vec2, VehicleInit, World};
@@ -32,6 +32,17 @@ use crate::{Action, ActionSet};
 pub fn empty_world<const N: usize, const L: usize>(
     road: &RoadObservation,
 ) -> Result<World<N, L>, SimError> {
+    let mut world = World::blank();
+    empty_world_into(&mut world, road)?;
+    Ok(world)
+}
+
+/// [`empty_world`] into `world`, reusing its memory (no world is built on
+/// the stack). On an error `world` holds a part of it.
+pub fn empty_world_into<const N: usize, const L: usize>(
+    world: &mut World<N, L>,
+    road: &RoadObservation,
+) -> Result<(), SimError> {
     let sim = sim_config(road.scenario)?;
     match road.scenario {
         Scenario::Highway => {
@@ -41,10 +52,16 @@ pub fn empty_world<const N: usize, const L: usize>(
                 road_length: road.length,
                 ..HighwayConfig::default()
             };
-            highway_world(&config, sim)
+            world.reset_with_road(sim, Rules::Highway(config.rules), |net| {
+                highway_road_into(
+                    net,
+                    config.lanes_count,
+                    config.road_length,
+                    config.speed_limit,
+                )
+            })
         }
         Scenario::Merge => {
-            let (net, obstacle) = merge_road()?;
             let rules = Rules::Merge(MergeRules {
                 merge_lane: LaneIndex {
                     from: scenario::merge_nodes::B,
@@ -53,25 +70,29 @@ pub fn empty_world<const N: usize, const L: usize>(
                 },
                 end_x: 370.0,
             });
-            let mut world = World::new(sim, net, rules)?;
+            let mut obstacle = Vec2::default();
+            world.reset_with_road(sim, rules, |net| {
+                obstacle = merge_road_into(net)?;
+                Ok(())
+            })?;
             world.push_obstacle(obstacle, 0.0)?;
-            Ok(world)
+            Ok(())
         }
-        Scenario::Roundabout => World::new(
+        Scenario::Roundabout => world.reset_with_road(
             sim,
-            roundabout_road()?,
             Rules::Roundabout(RoundaboutRules {
                 duration: ROUNDABOUT_DURATION,
             }),
+            roundabout_road_into,
         ),
         Scenario::Intersection => {
-            let mut world = World::new(
+            world.reset_with_road(
                 sim,
-                intersection_road()?,
                 Rules::Intersection(intersection_rules()),
+                intersection_road_into,
             )?;
             world.set_regulation(Some(Regulation::default()));
-            Ok(world)
+            Ok(())
         }
     }
 }
@@ -81,19 +102,30 @@ pub fn empty_world<const N: usize, const L: usize>(
 pub fn world_from_observation<const N: usize, const L: usize, const K: usize>(
     observation: &Observation<K>,
 ) -> Result<World<N, L>, SimError> {
+    let mut world = World::blank();
+    world_from_observation_into(&mut world, observation)?;
+    Ok(world)
+}
+
+/// [`world_from_observation`] into `world`, reusing its memory (no world
+/// is built on the stack). On an error `world` holds a part of it.
+pub fn world_from_observation_into<const N: usize, const L: usize, const K: usize>(
+    world: &mut World<N, L>,
+    observation: &Observation<K>,
+) -> Result<(), SimError> {
     if !observation.is_finite() {
         return Err(SimError::NonFinite);
     }
-    let mut world = empty_world::<N, L>(&observation.road)?;
-    let ego = vehicle_init(&world, &observation.ego, None)?;
+    empty_world_into(world, &observation.road)?;
+    let ego = vehicle_init(world, &observation.ego, None)?;
     world.push_vehicle(ego)?;
     let delay = world.config().idm.lane_change_delay;
     for other in &observation.neighbours {
         let timer = initial_timer(Vec2::new(other.x, other.y), delay);
-        let init = vehicle_init(&world, other, Some(IdmState::new(timer, DELTA)))?;
+        let init = vehicle_init(world, other, Some(IdmState::new(timer, DELTA)))?;
         world.push_vehicle(init)?;
     }
-    Ok(world)
+    Ok(())
 }
 
 /// The reference driver of SPEC §9 in simulation: the same world with the
@@ -329,6 +361,25 @@ impl<const N: usize, const L: usize> PlanningModel for World<N, L> {
 
     fn without_traffic(&self) -> Self {
         self.ego_alone()
+    }
+
+    fn build_into<const K: usize>(
+        slot: &mut Option<Self>,
+        observation: &Observation<K>,
+    ) -> Result<(), SimError> {
+        world_from_observation_into(slot.get_or_insert_with(World::blank), observation)
+    }
+
+    fn fork_into<'a>(slot: &'a mut Option<Self>, source: &Self) -> &'a mut Self {
+        let world = slot.get_or_insert_with(World::blank);
+        world.clone_from(source);
+        world
+    }
+
+    fn alone_into<'a>(slot: &'a mut Option<Self>, source: &Self) -> &'a mut Self {
+        let world = slot.get_or_insert_with(World::blank);
+        world.become_ego_alone_of(source);
+        world
     }
 
     fn ego_state(&self) -> KinematicState {

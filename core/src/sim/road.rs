@@ -157,6 +157,11 @@ impl<const L: usize> Default for RoadNetwork<L> {
 }
 
 impl<const L: usize> RoadNetwork<L> {
+    /// Removes every lane, keeping the memory.
+    pub fn clear(&mut self) {
+        self.lanes.clear();
+    }
+
     /// The empty network.
     #[must_use]
     pub const fn new() -> Self {

@@ -90,8 +90,19 @@ pub fn highway_road<const L: usize>(
     speed_limit: f32,
 ) -> Result<RoadNetwork<L>, SimError> {
     let mut net = RoadNetwork::new();
-    net.straight_road(lanes, 0.0, length, 0.0, speed_limit, HIGHWAY_NODES)?;
+    highway_road_into(&mut net, lanes, length, speed_limit)?;
     Ok(net)
+}
+
+/// [`highway_road`] into `net`, in place (no network is built on the stack).
+pub fn highway_road_into<const L: usize>(
+    net: &mut RoadNetwork<L>,
+    lanes: u8,
+    length: f32,
+    speed_limit: f32,
+) -> Result<(), SimError> {
+    net.clear();
+    net.straight_road(lanes, 0.0, length, 0.0, speed_limit, HIGHWAY_NODES)
 }
 
 /// An empty highway-v0 world (road only), for explicit states.
@@ -230,10 +241,17 @@ pub mod merge_nodes {
 /// every lane keeps the default speed limit 20 m/s. Returns the network
 /// and the obstacle's position at the end of the ramp.
 pub fn merge_road<const L: usize>() -> Result<(RoadNetwork<L>, Vec2), SimError> {
+    let mut net = RoadNetwork::new();
+    let obstacle = merge_road_into(&mut net)?;
+    Ok((net, obstacle))
+}
+
+/// [`merge_road`] into `net`, in place (no network is built on the stack).
+pub fn merge_road_into<const L: usize>(net: &mut RoadNetwork<L>) -> Result<Vec2, SimError> {
     use super::lane::{DEFAULT_SPEED_LIMIT as LIMIT, DEFAULT_WIDTH, Lane};
     use merge_nodes::{A, B, C, D, J, K};
     let ends = [150.0f32, 80.0, 80.0, 150.0];
-    let mut net = RoadNetwork::new();
+    net.clear();
     for y in [0.0, DEFAULT_WIDTH] {
         net.add_lane(
             A,
@@ -279,7 +297,7 @@ pub fn merge_road<const L: usize>() -> Result<(RoadNetwork<L>, Vec2), SimError> 
     net.add_lane(J, K, ljk)?;
     net.add_lane(K, B, lkb)?;
     net.add_lane(B, C, lbc)?;
-    Ok((net, obstacle))
+    Ok(obstacle)
 }
 
 /// An IDM vehicle as highway-env's `IDMVehicle(road, position, heading,
@@ -428,9 +446,16 @@ pub mod roundabout_nodes {
 /// straight lane (170 m from the centre to 42.5 m) and a sine lane
 /// (amplitude 5 m, pulsation 2π/85) each way; default speed limit 20 m/s.
 pub fn roundabout_road<const L: usize>() -> Result<RoadNetwork<L>, SimError> {
+    let mut net = RoadNetwork::new();
+    roundabout_road_into(&mut net)?;
+    Ok(net)
+}
+
+/// [`roundabout_road`] into `net`, in place (no network is built on the stack).
+pub fn roundabout_road_into<const L: usize>(net: &mut RoadNetwork<L>) -> Result<(), SimError> {
     use super::lane::{DEFAULT_SPEED_LIMIT as LIMIT, Lane};
     let n = |name: &str| roundabout_nodes::node(name).ok_or(SimError::UnknownLane);
-    let mut net = RoadNetwork::new();
+    net.clear();
     let center = Vec2::new(0.0, 0.0);
     let alpha = 24.0;
     let ring = [
@@ -575,7 +600,7 @@ pub fn roundabout_road<const L: usize>() -> Result<RoadNetwork<L>, SimError> {
         n("wxr")?,
         straight(v(-dev / 2.0, -2.0), v(-access, -2.0))?,
     )?;
-    Ok(net)
+    Ok(())
 }
 
 /// `ControlledVehicle.plan_route_to(destination)`: the current lane, then
@@ -725,6 +750,13 @@ pub fn intersection_rules() -> super::reward::IntersectionRules {
 /// o<k-1>`; speed limit 10 m/s; priority 3 on the horizontal roads
 /// (odd `k`), 1 on the vertical ones.
 pub fn intersection_road<const L: usize>() -> Result<RoadNetwork<L>, SimError> {
+    let mut net = RoadNetwork::new();
+    intersection_road_into(&mut net)?;
+    Ok(net)
+}
+
+/// [`intersection_road`] into `net`, in place (no network is built on the stack).
+pub fn intersection_road_into<const L: usize>(net: &mut RoadNetwork<L>) -> Result<(), SimError> {
     use super::lane::{DEFAULT_WIDTH as W, Lane};
     use crate::math::{cos, sin};
     use intersection_nodes::{il, ir, o};
@@ -733,7 +765,7 @@ pub fn intersection_road<const L: usize>() -> Result<RoadNetwork<L>, SimError> {
     let outer = right_turn_radius + W / 2.0;
     let access = 50.0 + 50.0;
     let limit = 10.0;
-    let mut net = RoadNetwork::new();
+    net.clear();
     for corner in 0..4u8 {
         let angle = deg(90.0 * f32::from(corner));
         let priority: i8 = if corner % 2 == 1 { 3 } else { 1 };
@@ -769,7 +801,7 @@ pub fn intersection_road<const L: usize>() -> Result<RoadNetwork<L>, SimError> {
         let exit = Lane::straight(rot(outer, W / 2.0), rot(access + outer, W / 2.0), limit)?;
         net.add_lane(il(corner + 3), o(corner + 3), with(exit, priority))?;
     }
-    Ok(net)
+    Ok(())
 }
 
 /// `IntersectionEnv._spawn_vehicle`: with probability `spawn_probability`,

@@ -173,6 +173,54 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// An empty world on `road`. Fails on a zero frequency or a policy
     /// frequency above the simulation's.
     pub fn new(config: SimConfig, road: RoadNetwork<L>, rules: Rules) -> Result<Self, SimError> {
+        let mut world = Self::blank();
+        world.reset(config, road, rules)?;
+        Ok(world)
+    }
+
+    /// No road, no vehicle, the default configuration and highway rules:
+    /// memory for a world that [`World::reset`] or [`Clone::clone_from`]
+    /// then fills in place (a planner keeps its worlds so, instead of
+    /// building them on the stack).
+    #[must_use]
+    pub fn blank() -> Self {
+        Self {
+            config: SimConfig::default(),
+            road: RoadNetwork::new(),
+            vehicles: heapless::Vec::new(),
+            objects: heapless::Vec::new(),
+            ego: None,
+            time: 0.0,
+            frames: 0,
+            rules: Rules::Highway(super::reward::HighwayRules::default()),
+            regulation: None,
+        }
+    }
+
+    /// Makes this world what [`World::new`] makes, in place. Fails as
+    /// `new` does, and then leaves the world as it was.
+    pub fn reset(
+        &mut self,
+        config: SimConfig,
+        road: RoadNetwork<L>,
+        rules: Rules,
+    ) -> Result<(), SimError> {
+        self.reset_with_road(config, rules, |net| {
+            *net = road;
+            Ok(())
+        })
+    }
+
+    /// [`World::reset`] with the road built in place by `build` (on the
+    /// world's own network, emptied), so that no network is built on the
+    /// stack. An invalid `config` leaves the world as it was; a failed
+    /// `build` leaves it on a part of its road.
+    pub fn reset_with_road(
+        &mut self,
+        config: SimConfig,
+        rules: Rules,
+        build: impl FnOnce(&mut RoadNetwork<L>) -> Result<(), SimError>,
+    ) -> Result<(), SimError> {
         if config.policy_frequency == 0 || config.frames_per_step() == 0 {
             return Err(SimError::InvalidParameter);
         }
@@ -182,17 +230,17 @@ impl<const N: usize, const L: usize> World<N, L> {
         if config.cut_in.is_some_and(|c| !c.is_valid()) {
             return Err(SimError::InvalidParameter);
         }
-        Ok(Self {
-            config,
-            road,
-            vehicles: heapless::Vec::new(),
-            objects: heapless::Vec::new(),
-            ego: None,
-            time: 0.0,
-            frames: 0,
-            rules,
-            regulation: None,
-        })
+        self.config = config;
+        self.road.clear();
+        build(&mut self.road)?;
+        self.vehicles.clear();
+        self.objects.clear();
+        self.ego = None;
+        self.time = 0.0;
+        self.frames = 0;
+        self.rules = rules;
+        self.regulation = None;
+        Ok(())
     }
 
     /// Adds a vehicle at the end of the list (`road.vehicles.append`) and
@@ -345,21 +393,19 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// removal.
     #[must_use]
     pub fn ego_alone(&self) -> Self {
-        let mut vehicles = heapless::Vec::new();
-        if let Some(&ego) = self.ego() {
-            let _ = vehicles.push(ego);
+        let mut alone = Self::blank();
+        alone.become_ego_alone_of(self);
+        alone
+    }
+
+    /// Makes this world [`World::ego_alone`] of `source`, in place.
+    pub fn become_ego_alone_of(&mut self, source: &Self) {
+        self.clone_from(source);
+        self.vehicles.clear();
+        if let Some(&ego) = source.ego() {
+            let _ = self.vehicles.push(ego);
         }
-        Self {
-            config: self.config,
-            road: self.road.clone(),
-            ego: (!vehicles.is_empty()).then_some(0),
-            vehicles,
-            objects: self.objects.clone(),
-            time: self.time,
-            frames: self.frames,
-            rules: self.rules,
-            regulation: self.regulation,
-        }
+        self.ego = (!self.vehicles.is_empty()).then_some(0);
     }
 
     /// Removes vehicle `k`, keeping the others' order (`road.vehicles.remove`).
