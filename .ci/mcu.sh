@@ -62,7 +62,9 @@ read -r text data bss _ < <(arm-none-eabi-size "$out/ctrail-mcu.elf" | tail -1)
 echo "flash_bytes $((text + data))"
 echo "static_ram_bytes $((data + bss))"
 
-"$out/ctrail-host-cycles" >"$out/host.log"
+if ! "$out/ctrail-host-cycles" >"$out/host.log"; then
+  echo "the host's cycles failed:"; cat "$out/host.log"; exit 1
+fi
 status=0
 timeout 600 qemu-system-arm -machine mps2-an386 -cpu cortex-m4 -nographic -monitor none \
   -serial none -icount shift=0 -semihosting-config enable=on,target=native \

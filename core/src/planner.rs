@@ -37,29 +37,25 @@ pub trait PlanningModel: WorldModel {
     fn from_observation<const N: usize>(observation: &Observation<N>) -> Result<Self, Self::Error>;
     /// The same road and ego with no other vehicle.
     fn without_traffic(&self) -> Self;
-    /// Builds the model of `observation` into `slot`, reusing the memory of
-    /// the model it holds. The default builds a new model and moves it in;
-    /// the simulator's rebuilds in place, so that no world is built on the
-    /// stack (issue 14's stack bound). On an error `slot` may hold a part.
-    fn build_into<const N: usize>(
-        slot: &mut Option<Self>,
+    /// An empty model, for the planner to hold from its start and rebuild
+    /// in place every cycle ([`PlanningModel::rebuild_from`]).
+    fn blank() -> Self;
+    /// Makes this model [`PlanningModel::from_observation`] of
+    /// `observation`. The default builds a new model and moves it in; the
+    /// simulator rebuilds its world in its own memory, so that no world is
+    /// built on the stack (issue 14's stack bound). On an error `self` may
+    /// hold a part of it.
+    fn rebuild_from<const N: usize>(
+        &mut self,
         observation: &Observation<N>,
     ) -> Result<(), Self::Error> {
-        *slot = Some(Self::from_observation(observation)?);
+        *self = Self::from_observation(observation)?;
         Ok(())
     }
-    /// Makes `slot` a copy of `source`, in place when it holds a model.
-    fn fork_into<'a>(slot: &'a mut Option<Self>, source: &Self) -> &'a mut Self {
-        let fresh = slot.is_none();
-        let model = slot.get_or_insert_with(|| source.clone());
-        if !fresh {
-            model.clone_from(source);
-        }
-        model
-    }
-    /// Makes `slot` [`PlanningModel::without_traffic`] of `source`.
-    fn alone_into<'a>(slot: &'a mut Option<Self>, source: &Self) -> &'a mut Self {
-        slot.insert(source.without_traffic())
+    /// Makes this model [`PlanningModel::without_traffic`] of `source`, in
+    /// place where the model can.
+    fn become_alone_of(&mut self, source: &Self) {
+        *self = source.without_traffic();
     }
     /// The ego's state (SPEC §4).
     fn ego_state(&self) -> KinematicState;
@@ -245,17 +241,21 @@ pub struct Planner<
     reward: Option<f32>,
     current: Option<Cycle>,
     predicted_ego: Option<KinematicState>,
-    /// The world model of the current cycle, rebuilt in place by `recall`.
-    model: Option<M>,
+    /// The world model of the current cycle (when `current` is `Some`),
+    /// rebuilt in place by `recall`.
+    model: M,
     /// A second world the search forks into for every simulation, and
     /// feasibility and the prediction step: the planner's memory, not the
     /// stack (issue 14).
-    scratch: Option<M>,
+    scratch: M,
 }
 
 impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> {
     /// A planner with `config`, `ablation` and the seed of every draw.
+    /// Inlined, so that a caller writing it into its place (the C ABI's
+    /// storage) builds it there rather than on the stack.
     #[must_use]
+    #[inline(always)]
     pub fn new(config: Config, ablation: Ablation, seed: u64) -> Self {
         Planner {
             config,
@@ -268,8 +268,8 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
             reward: None,
             current: None,
             predicted_ego: None,
-            model: None,
-            scratch: None,
+            model: M::blank(),
+            scratch: M::blank(),
         }
     }
 
@@ -302,7 +302,9 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
     ) -> Result<TrustReport<N>, PlanError<M::Error>> {
         observation.validate().map_err(PlanError::Invalid)?;
         self.current = None;
-        M::build_into(&mut self.model, observation).map_err(PlanError::Model)?;
+        self.model
+            .rebuild_from(observation)
+            .map_err(PlanError::Model)?;
         self.recall_built(observation, answers)
     }
 
@@ -318,7 +320,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
     ) -> Result<TrustReport<N>, PlanError<M::Error>> {
         observation.validate().map_err(PlanError::Invalid)?;
         self.current = None;
-        self.model = Some(model);
+        self.model = model;
         self.recall_built(observation, answers)
     }
 
@@ -328,9 +330,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         observation: &Observation<N>,
         answers: &[Option<Reply<T>>],
     ) -> Result<TrustReport<N>, PlanError<M::Error>> {
-        let Some(model) = self.model.as_ref() else {
-            return Err(PlanError::NoRecall);
-        };
+        let model = &self.model;
         let queries = u16::try_from(answers.len()).map_err(|_| PlanError::TooManyAnswers)?;
         let cfg = &self.config;
         let ego = observation.ego;
@@ -495,9 +495,10 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
     /// Plan: draws `π` (SPEC §7) and searches (SPEC §8). `deadline_missed`
     /// is the caller's word that the LLM did not answer in time.
     pub fn plan(&mut self, deadline_missed: bool) -> Result<Plan, PlanError<M::Error>> {
-        let (Some(current), Some(model)) = (self.current.as_ref(), self.model.as_ref()) else {
+        let Some(current) = self.current.as_ref() else {
             return Err(PlanError::NoRecall);
         };
+        let model = &self.model;
         let cfg = &self.config;
         let degraded = if current.no_valid_answer && !self.ablation.without_trust {
             Some(Degradation::NoValidAnswer)
@@ -522,7 +523,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
             prior,
             trust: current.c_t,
         };
-        let next = M::fork_into(&mut self.scratch, model);
+        let next = &mut self.scratch;
         let report = self
             .tree
             .search_in(model, next, &guidance, &cfg.search, &mut self.rng)
@@ -585,18 +586,20 @@ pub fn action_feasibility<M: PlanningModel>(
     action: Action,
     config: &trust::TrustConfig,
 ) -> Result<f32, TrustError> {
-    action_feasibility_in(model, &mut None, action, config)
+    action_feasibility_in(model, &mut M::blank(), action, config)
 }
 
 /// [`action_feasibility`] stepping both worlds, one after the other, in
-/// `scratch` (the planner's memory, not the stack).
+/// `scratch` (any model: it is overwritten; the planner's memory, not the
+/// stack).
 pub fn action_feasibility_in<M: PlanningModel>(
     model: &M,
-    scratch: &mut Option<M>,
+    scratch: &mut M,
     action: Action,
     config: &trust::TrustConfig,
 ) -> Result<f32, TrustError> {
-    let world = M::alone_into(scratch, model);
+    scratch.become_alone_of(model);
+    let world = &mut *scratch;
     let start_lane = world.ego_state().lane;
     world.step(action);
     let mut predicted = world.ego_state();
@@ -605,9 +608,9 @@ pub fn action_feasibility_in<M: PlanningModel>(
         Action::LaneRight => start_lane + 1,
         _ => predicted.lane,
     };
-    let real = M::fork_into(scratch, model);
-    real.step(action);
-    trust::kinematic_trust(&predicted, &real.ego_state(), config)
+    scratch.clone_from(model);
+    scratch.step(action);
+    trust::kinematic_trust(&predicted, &scratch.ego_state(), config)
 }
 
 #[cfg(test)]
@@ -665,6 +668,13 @@ mod tests {
                 others,
                 lanes: i32::from(o.road.lanes),
             })
+        }
+        fn blank() -> Self {
+            Corridor {
+                ego: VehicleObservation::default(),
+                others: heapless::Vec::new(),
+                lanes: 0,
+            }
         }
         fn without_traffic(&self) -> Self {
             Corridor {

@@ -101,6 +101,9 @@ impl PlanningModel for Counted {
     fn from_observation<const K: usize>(o: &Observation<K>) -> Result<Self, SimError> {
         World::from_observation(o).map(Counted)
     }
+    fn blank() -> Self {
+        Counted(World::blank())
+    }
     fn without_traffic(&self) -> Self {
         Counted(self.0.without_traffic())
     }

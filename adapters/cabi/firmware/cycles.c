@@ -15,7 +15,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-static _Alignas(16) unsigned char storage[48 * 1024];
+static _Alignas(16) unsigned char storage[64 * 1024];
 
 static void put_u64(uint64_t v) {
     char buf[24];

@@ -363,23 +363,19 @@ impl<const N: usize, const L: usize> PlanningModel for World<N, L> {
         self.ego_alone()
     }
 
-    fn build_into<const K: usize>(
-        slot: &mut Option<Self>,
+    fn blank() -> Self {
+        World::blank()
+    }
+
+    fn rebuild_from<const K: usize>(
+        &mut self,
         observation: &Observation<K>,
     ) -> Result<(), SimError> {
-        world_from_observation_into(slot.get_or_insert_with(World::blank), observation)
+        world_from_observation_into(self, observation)
     }
 
-    fn fork_into<'a>(slot: &'a mut Option<Self>, source: &Self) -> &'a mut Self {
-        let world = slot.get_or_insert_with(World::blank);
-        world.clone_from(source);
-        world
-    }
-
-    fn alone_into<'a>(slot: &'a mut Option<Self>, source: &Self) -> &'a mut Self {
-        let world = slot.get_or_insert_with(World::blank);
-        world.become_ego_alone_of(source);
-        world
+    fn become_alone_of(&mut self, source: &Self) {
+        self.become_ego_alone_of(source);
     }
 
     fn ego_state(&self) -> KinematicState {
@@ -410,7 +406,8 @@ mod tests {
     fn the_planner_over_the_default_world_has_the_documented_size() {
         // README, "The core in numbers": update it when this changes.
         let size = core::mem::size_of::<crate::planner::Planner<World>>();
-        assert_eq!(size, 23_696, "Planner<World> is {size} bytes");
+        // Two worlds (the model and the search's scratch) since issue 14.
+        assert_eq!(size, 43_728, "Planner<World> is {size} bytes");
     }
     #[test]
     fn a_world_survives_the_round_trip_through_an_observation() {

@@ -911,6 +911,7 @@ impl Own {
 }
 
 impl<const L: usize> Default for LaneOccupancy<L> {
+    #[inline(always)]
     fn default() -> Self {
         Self {
             s: [0.0; OCCUPANCY_CAPACITY],
@@ -933,6 +934,34 @@ impl<const L: usize> LaneOccupancy<L> {
         let mut occ = Self::default();
         occ.rebuild(net, vehicles, objects);
         occ
+    }
+
+    /// Back to [`LaneOccupancy::default`], in place (a world keeps its
+    /// index between steps and starts each step from this): field by
+    /// field, as `*self = Self::default()` builds the 6.5 kB default on
+    /// the stack first. The pattern names every field, so a new one does
+    /// not compile until it is reset here too.
+    pub fn clear(&mut self) {
+        let Self {
+            s,
+            who,
+            len,
+            range,
+            found,
+            flat,
+            own,
+            complete,
+            geometry,
+        } = self;
+        s.fill(0.0);
+        who.fill(NOBODY);
+        *len = 0;
+        range.fill((0, 0));
+        found.fill(Membership::default());
+        flat.fill(Flat::default());
+        own.fill(Own::NONE);
+        *complete = false;
+        *geometry = Geometry::Copied;
     }
 
     /// [`LaneOccupancy::build`] in place, reusing this index's storage

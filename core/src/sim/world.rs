@@ -134,6 +134,28 @@ pub struct World<const N: usize = 32, const L: usize = 32> {
     rules: Rules,
     /// Right-of-way rules, on a `RegulatedRoad` (intersection-v0).
     regulation: Option<Regulation>,
+    /// The lane index a step builds and reads: in the world's memory, not
+    /// on the step's stack (issue 14's stack bound).
+    #[serde(skip)]
+    lanes: LaneScratch<L>,
+}
+
+/// A step's lane index, kept with the world (6.5 kB at `L = 32`). Scratch,
+/// not state: every step starts it afresh, so it compares equal in every
+/// world, is never serialised, and [`Clone::clone_from`] leaves it alone.
+#[derive(Clone, Default)]
+struct LaneScratch<const L: usize>(LaneOccupancy<L>);
+
+impl<const L: usize> PartialEq for LaneScratch<L> {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl<const L: usize> core::fmt::Debug for LaneScratch<L> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("LaneScratch")
+    }
 }
 
 impl<const N: usize, const L: usize> Clone for World<N, L> {
@@ -148,6 +170,7 @@ impl<const N: usize, const L: usize> Clone for World<N, L> {
             frames: self.frames,
             rules: self.rules,
             regulation: self.regulation,
+            lanes: LaneScratch::default(),
         }
     }
 
@@ -183,6 +206,7 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// then fills in place (a planner keeps its worlds so, instead of
     /// building them on the stack).
     #[must_use]
+    #[inline(always)]
     pub fn blank() -> Self {
         Self {
             config: SimConfig::default(),
@@ -194,6 +218,7 @@ impl<const N: usize, const L: usize> World<N, L> {
             frames: 0,
             rules: Rules::Highway(super::reward::HighwayRules::default()),
             regulation: None,
+            lanes: LaneScratch::default(),
         }
     }
 
@@ -465,7 +490,8 @@ impl<const N: usize, const L: usize> World<N, L> {
         let ego = self.ego_index().ok_or(SimError::NoEgo)?;
         self.time += 1.0 / f32::from(self.config.policy_frequency);
         let frames = self.config.frames_per_step();
-        let mut occupancy = LaneOccupancy::default();
+        let occupancy = &mut self.lanes.0;
+        occupancy.clear();
         // The road stays as it is for the whole step.
         occupancy.keep_geometry();
         // Only IDM decisions read who is on which lane. Without an IDM
@@ -485,7 +511,7 @@ impl<const N: usize, const L: usize> World<N, L> {
                 action = a;
             }
             let more = read && frame + 1 < frames;
-            self.frame_with(Some(ego), meta, &mut occupancy, more);
+            self.frame_with(Some(ego), meta, more);
             after_frame(frame, &self.vehicles);
         }
         let outcome = reward::evaluate(self, action);
@@ -517,35 +543,35 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// One frame without a meta-action and without requiring an ego (the
     /// pre-simulation of intersection-v0's reset).
     pub fn idle_frame(&mut self) {
-        let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
-        self.frame_with(None, None, &mut occupancy, false);
+        self.lanes.0.clear();
+        self.lanes
+            .0
+            .rebuild(&self.road, &self.vehicles, &self.objects);
+        self.frame_with(None, None, false);
     }
 
     /// One frame: the meta-action (first frame only, `DiscreteMetaAction.act`),
     /// `Road.act()`, then `Road.step(1 / simulation_frequency)`.
     pub fn frame(&mut self, meta: Option<Action>) -> Result<(), SimError> {
         let ego = self.ego_index().ok_or(SimError::NoEgo)?;
-        let mut occupancy = LaneOccupancy::build(&self.road, &self.vehicles, &self.objects);
-        self.frame_with(Some(ego), meta, &mut occupancy, false);
+        self.lanes.0.clear();
+        self.lanes
+            .0
+            .rebuild(&self.road, &self.vehicles, &self.objects);
+        self.frame_with(Some(ego), meta, false);
         Ok(())
     }
 
-    /// [`World::frame`] with the lane index of the current positions,
-    /// which it leaves indexing the new ones when another frame follows
-    /// (`more`), and stale otherwise.
-    fn frame_with(
-        &mut self,
-        ego: Option<usize>,
-        meta: Option<Action>,
-        occupancy: &mut LaneOccupancy<L>,
-        more: bool,
-    ) {
+    /// [`World::frame`] with the lane index (`self.lanes`) of the current
+    /// positions, which it leaves indexing the new ones when another frame
+    /// follows (`more`), and stale otherwise.
+    fn frame_with(&mut self, ego: Option<usize>, meta: Option<Action>, more: bool) {
         let dt64 = 1.0 / f64::from(self.config.simulation_frequency);
         let dt = 1.0 / f32::from(self.config.simulation_frequency);
         if let (Some(a), Some(v)) = (meta, ego.and_then(|e| self.vehicles.get_mut(e))) {
             apply_meta_action(v, a, &self.config.target_speeds, &self.road);
         }
-        self.act(occupancy);
+        self.act();
         if let Some(r) = &mut self.regulation {
             r.step(dt64, &self.road, &mut self.vehicles);
         }
@@ -553,9 +579,13 @@ impl<const N: usize, const L: usize> World<N, L> {
             v.integrate(dt, dt64);
         }
         if more {
-            occupancy.update(&self.road, &mut self.vehicles, &self.objects);
+            self.lanes
+                .0
+                .update(&self.road, &mut self.vehicles, &self.objects);
         } else {
-            occupancy.assign_lanes(&self.road, &mut self.vehicles, &self.objects);
+            self.lanes
+                .0
+                .assign_lanes(&self.road, &mut self.vehicles, &self.objects);
         }
         self.collide(dt);
         self.frames = self.frames.wrapping_add(1);
@@ -563,14 +593,16 @@ impl<const N: usize, const L: usize> World<N, L> {
 
     /// `Road.act()`: each vehicle decides in list order, seeing the others
     /// as they are, decisions of this frame included.
-    fn act(&mut self, occupancy: &LaneOccupancy<L>) {
+    fn act(&mut self) {
         let Self {
             vehicles,
             road,
             objects,
             config,
+            lanes,
             ..
         } = self;
+        let occupancy = &lanes.0;
         // What every IDM decision of the frame shares; each gets its others.
         let shared = Scene {
             net: road,
@@ -768,10 +800,14 @@ mod tests {
     fn memory_cost() {
         // The documented figures: update the docs when these change.
         assert_eq!(core::mem::size_of::<Vehicle>(), 136);
-        assert_eq!(core::mem::size_of::<World>(), 6944);
-        assert_eq!(core::mem::size_of::<World<16, 8>>(), 3040);
-        // The lane index `World::step` keeps on its stack for one step.
+        // The world holds its step's lane index (6 544 bytes at L = 32),
+        // so that a step needs no big stack frame (issue 14).
         assert_eq!(core::mem::size_of::<LaneOccupancy<32>>(), 6544);
+        assert_eq!(core::mem::size_of::<World>(), 6944 + 6544);
+        assert_eq!(
+            core::mem::size_of::<World<16, 8>>(),
+            3040 + core::mem::size_of::<LaneOccupancy<8>>()
+        );
     }
 
     #[test]
