@@ -514,10 +514,8 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         } else {
             SelectionRule::TrustPuct
         };
-        let prior = policy::restricted(
-            &self.policy.pi(&mut self.rng, &cfg.policy),
-            model.actions(),
-        );
+        let prior =
+            policy::restricted(&self.policy.pi(&mut self.rng, &cfg.policy), model.actions());
         let guidance = Guidance {
             rule,
             prior,

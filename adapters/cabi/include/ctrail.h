@@ -76,11 +76,11 @@ typedef struct ctrail_config { /* 92 bytes */
     float kappa_r;        /* reward sensitivity of the decay, SPEC §6 (5) */
     float eps;            /* floor of every action's share, SPEC §7 (0.1) */
     float beta;           /* trust sharpening, SPEC §7 (1.5) */
-    float gamma_diri;     /* EMA weight of the Dirichlet target, SPEC §7 (0.3) */
-    uint8_t profile;      /* 0: ctrail (the only profile so far) */
-    uint8_t use_mean;     /* the prior: 0 a Dirichlet draw, 1 its mean */
+    float gamma_diri;     /* EMA weight of the Dirichlet target, SPEC §7 (1 ctrail, 0.3 paper) */
+    uint8_t profile;      /* SPEC v2 profile the defaults came from: 0 ctrail, 1 paper */
+    uint8_t prior;        /* the prior, SPEC §7: 0 the mean of alpha, 1 one Dirichlet draw */
     uint8_t ablation;     /* CTRAIL_WITHOUT_* bits */
-    uint8_t reserved;     /* zero */
+    uint8_t score;        /* PUCT's score, SPEC §8: 0 the trust blend, 1 the paper's */
 } ctrail_config;
 
 typedef struct ctrail_vehicle { /* 36 bytes; lane 0 is the leftmost */
@@ -145,8 +145,10 @@ _Static_assert(sizeof(ctrail_plan_result) == 136, "ctrail_plan_result layout");
 /* The storage one planner needs. */
 size_t ctrail_planner_size(void);
 size_t ctrail_planner_align(void);
-/* The core's defaults into *out. */
+/* The core's defaults (profile ctrail) into *out. */
 int32_t ctrail_config_default(ctrail_config *out);
+/* The defaults of profile 0 (ctrail) or 1 (paper) into *out. */
+int32_t ctrail_config_for_profile(uint8_t profile, ctrail_config *out);
 /* A fresh planner (a new episode) in storage; config NULL for the defaults. */
 int32_t ctrail_planner_init_with(void *storage, size_t size, const ctrail_config *config, uint64_t seed);
 int32_t ctrail_planner_init(void *storage, size_t size, uint64_t seed);

@@ -27,13 +27,16 @@ use core::ffi::c_void;
 use core::mem::{align_of, size_of};
 use core::ptr::addr_of_mut;
 use ctrail_core::Config;
+use ctrail_core::config::Profile;
 use ctrail_core::mcts::SelectionRule;
+use ctrail_core::mcts::select::ScoreRule;
 use ctrail_core::mcts::tree::{MAX_DEPTH, PREDICTED_STEPS};
 use ctrail_core::observation::{
     DEFAULT_NEIGHBOURS, Observation, RoadObservation, Scenario, VehicleObservation,
 };
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
 use ctrail_core::planner::{Ablation, Degradation, Plan, PlanError, Planner};
+use ctrail_core::policy::PriorRule;
 use ctrail_core::sim::World;
 
 /// The planner behind the ABI: the core's capacities (32 neighbours, a
@@ -126,15 +129,23 @@ pub struct CtrailConfig {
     pub beta: f32,
     /// EMA weight `gamma_diri` of the new Dirichlet target (SPEC §7).
     pub gamma_diri: f32,
-    /// 0: ctrail's profile (the only one so far).
+    /// The SPEC v2 profile the other choices were taken from: 0 ctrail,
+    /// 1 paper (what [`ctrail_config_for_profile`] was given).
     pub profile: u8,
-    /// The prior `π`: 0 a Dirichlet draw, 1 its mean (SPEC §7).
-    pub use_mean: u8,
+    /// The prior `π` (SPEC §7): 0 the mean of `alpha`, 1 one Dirichlet draw.
+    pub prior: u8,
     /// Ablation bits: [`CTRAIL_WITHOUT_TRUST`] | [`CTRAIL_WITHOUT_DIRICHLET`]
     /// | [`CTRAIL_WITHOUT_ADAPTIVE_UPDATE`].
     pub ablation: u8,
-    /// Zero.
-    pub reserved: u8,
+    /// PUCT's score (SPEC §8): 0 the trust blend, 1 the paper's.
+    pub score: u8,
+}
+
+/// The profile of code `code` (0 ctrail, 1 paper).
+fn profile_of(code: u8) -> Option<Profile> {
+    [Profile::Ctrail, Profile::Paper]
+        .get(usize::from(code))
+        .copied()
 }
 
 /// `value` when `on`, else 0.
@@ -166,15 +177,24 @@ impl CtrailConfig {
             eps: p.eps,
             beta: p.beta,
             gamma_diri: p.gamma_diri,
-            profile: 0,
-            use_mean: u8::from(p.use_mean),
+            profile: match config.profile {
+                Profile::Ctrail => 0,
+                Profile::Paper => 1,
+            },
+            prior: match p.prior {
+                PriorRule::Mean => 0,
+                PriorRule::Draw => 1,
+            },
             ablation: bit(ablation.without_trust, CTRAIL_WITHOUT_TRUST)
                 | bit(ablation.without_dirichlet, CTRAIL_WITHOUT_DIRICHLET)
                 | bit(
                     ablation.without_adaptive_update,
                     CTRAIL_WITHOUT_ADAPTIVE_UPDATE,
                 ),
-            reserved: 0,
+            score: match s.score {
+                ScoreRule::TrustBlend => 0,
+                ScoreRule::Paper => 1,
+            },
         }
     }
 
@@ -203,13 +223,20 @@ impl CtrailConfig {
         let valid = self.simulations > 0
             && (1..=MAX_DEPTH as u32).contains(&self.depth)
             && floats.iter().chain(&self.weights).all(|v| v.is_finite())
-            && self.profile == 0
-            && self.use_mean <= 1
             && self.ablation & !all_bits == 0;
+        let (Some(profile), Some(prior), Some(score)) = (
+            profile_of(self.profile),
+            [PriorRule::Mean, PriorRule::Draw].get(usize::from(self.prior)),
+            [ScoreRule::TrustBlend, ScoreRule::Paper].get(usize::from(self.score)),
+        ) else {
+            return Err(CTRAIL_ERR_CONFIG);
+        };
         if !valid {
             return Err(CTRAIL_ERR_CONFIG);
         }
-        let mut c = Config::default();
+        let mut c = Config::for_profile(profile);
+        c.search.score = *score;
+        c.policy.prior = *prior;
         c.search.simulations = self.simulations;
         c.search.depth = self.depth;
         c.search.gamma = self.gamma;
@@ -229,7 +256,6 @@ impl CtrailConfig {
         c.policy.eps = self.eps;
         c.policy.beta = self.beta;
         c.policy.gamma_diri = self.gamma_diri;
-        c.policy.use_mean = self.use_mean == 1;
         let ablation = Ablation {
             without_trust: self.ablation & CTRAIL_WITHOUT_TRUST != 0,
             without_dirichlet: self.ablation & CTRAIL_WITHOUT_DIRICHLET != 0,
@@ -406,16 +432,32 @@ unsafe fn slot<'a>(storage: *mut c_void, size: usize) -> Result<&'a mut Slot, i3
     Ok(unsafe { &mut *p })
 }
 
-/// Writes the core's defaults to `out` (`CTRAIL_ERR_NULL` when it is null).
+/// Writes the core's defaults (profile ctrail) to `out`
+/// (`CTRAIL_ERR_NULL` when it is null).
 ///
 /// # Safety
 /// `out` is null or points to room for one [`CtrailConfig`].
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn ctrail_config_default(out: *mut CtrailConfig) -> i32 {
+    // SAFETY: the same contract.
+    unsafe { ctrail_config_for_profile(0, out) }
+}
+
+/// Writes the defaults of SPEC v2 profile `profile` (0 ctrail, 1 paper)
+/// to `out`: `CTRAIL_ERR_CONFIG` for another code, `CTRAIL_ERR_NULL` for
+/// a null `out`.
+///
+/// # Safety
+/// `out` is null or points to room for one [`CtrailConfig`].
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn ctrail_config_for_profile(profile: u8, out: *mut CtrailConfig) -> i32 {
     if out.is_null() || !out.is_aligned() {
         return CTRAIL_ERR_NULL;
     }
-    let config = CtrailConfig::from_core(&Config::default(), Ablation::default());
+    let Some(profile) = profile_of(profile) else {
+        return CTRAIL_ERR_CONFIG;
+    };
+    let config = CtrailConfig::from_core(&Config::for_profile(profile), Ablation::default());
     // SAFETY: non-null and aligned; the caller passes room for one config.
     unsafe { out.write(config) };
     CTRAIL_OK
@@ -861,6 +903,10 @@ mod tests {
                 && ablation.without_adaptive_update
         );
         assert_eq!(CtrailConfig::from_core(&core, ablation), c);
+        let paper = Config::for_profile(Profile::Paper);
+        let p = CtrailConfig::from_core(&paper, Ablation::default());
+        assert_eq!((p.profile, p.prior, p.score), (1, 1, 1));
+        assert_eq!(p.to_core().unwrap().0, paper);
     }
 
     #[test]
@@ -881,11 +927,9 @@ mod tests {
                 weights: [0.25, f32::INFINITY, 0.25, 0.25],
                 ..good
             },
-            CtrailConfig { profile: 1, ..good },
-            CtrailConfig {
-                use_mean: 2,
-                ..good
-            },
+            CtrailConfig { profile: 2, ..good },
+            CtrailConfig { prior: 2, ..good },
+            CtrailConfig { score: 2, ..good },
             CtrailConfig {
                 ablation: 8,
                 ..good

@@ -154,6 +154,12 @@ int main(void) {
     CHECK(60, ctrail_config_default(NULL) == CTRAIL_ERR_NULL);
     CHECK(61, ctrail_config_default(&config) == CTRAIL_OK);
     CHECK(62, config.simulations == 50 && config.depth == 10 && config.profile == 0 && config.ablation == 0);
+    ctrail_config paper;
+    CHECK(90, ctrail_config_for_profile(1, &paper) == CTRAIL_OK);
+    CHECK(91, paper.profile == 1 && paper.prior == 1 && paper.score == 1 && paper.gamma_diri == 0.3f);
+    CHECK(92, config.prior == 0 && config.score == 0 && config.gamma_diri == 1.0f);
+    CHECK(93, ctrail_config_for_profile(2, &paper) == CTRAIL_ERR_CONFIG);
+    CHECK(94, ctrail_planner_init_with(storage, sizeof storage, &paper, 1) == CTRAIL_OK);
     ctrail_config bad = config;
     bad.depth = 0;
     CHECK(63, ctrail_planner_init_with(storage, sizeof storage, &bad, 1) == CTRAIL_ERR_CONFIG);

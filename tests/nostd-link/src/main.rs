@@ -14,14 +14,16 @@
 #![no_main]
 
 use core::fmt::Write;
+use ctrail_core::config::Profile;
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
 use ctrail_core::policy::{
     ActionVotes, DirichletPolicy, PolicyConfig, action_prior, dirichlet_target,
 };
 use ctrail_core::relation::{Pose, RelationConfig, relation};
 use ctrail_core::rng::Pcg32;
-use ctrail_core::trust::{self, FreshTrust, RelationVotes, TrustConfig, TrustPair, TrustTable, UpdateMode};
-use ctrail_core::config::Profile;
+use ctrail_core::trust::{
+    self, FreshTrust, RelationVotes, TrustConfig, TrustPair, TrustTable, UpdateMode,
+};
 use ctrail_core::{Action, ActionSet, Relation};
 use rand_core::SeedableRng;
 
@@ -72,8 +74,13 @@ fn run() -> Result<f32, i32> {
     let prior = action_prior(&actions, 1, ActionSet::ALL, &policy_config).map_err(|_| 11)?;
     let target = dirichlet_target(&prior, c_t, &policy_config).map_err(|_| 12)?;
     let mut policy = DirichletPolicy::new();
-    policy.update(&target, true, &policy_config).map_err(|_| 13)?;
-    let pi = policy.pi(&mut Pcg32::seed_from_u64(7), &PolicyConfig::for_profile(Profile::Paper));
+    policy
+        .update(&target, true, &policy_config)
+        .map_err(|_| 13)?;
+    let pi = policy.pi(
+        &mut Pcg32::seed_from_u64(7),
+        &PolicyConfig::for_profile(Profile::Paper),
+    );
     let sum: f32 = pi.iter().sum();
     if !(0.999..=1.001).contains(&sum) {
         return Err(14);
