@@ -10,6 +10,7 @@
  * and each call's own. Nothing here formats a float: the figures are
  * integers and bit patterns. */
 #include "ctrail.h"
+#include "../tests/scenes.h"
 #include "probe.h"
 
 #include <stddef.h>
@@ -74,44 +75,6 @@ static uint64_t plan_hash(const ctrail_plan_result *plan) {
         h *= 0x100000001b3ull;
     }
     return h;
-}
-
-static ctrail_vehicle car(uint32_t id, float x, int32_t lane, float speed) {
-    ctrail_vehicle v = {0};
-    v.id = id;
-    v.x = x;
-    v.y = 4.0f * (float)lane;
-    v.speed = speed;
-    v.lane = lane;
-    v.target_lane = lane;
-    v.target_speed = speed;
-    return v;
-}
-
-/* tests/smoke.c's scene: the ego and two neighbours on three lanes. */
-static void smoke_scene(ctrail_observation *o, uint64_t step) {
-    *o = (ctrail_observation){0};
-    o->sequence = step;
-    o->time = (float)step;
-    o->scenario = CTRAIL_HIGHWAY;
-    o->lanes = 3;
-    o->speed_limit = 30.0f;
-    o->length = 2000.0f;
-    float dx = 25.0f * (float)step;
-    o->ego = car(659, 100.0f + dx, 1, 25.0f);
-    o->neighbour_count = 2;
-    o->neighbours[0] = car(992, 130.0f + dx, 2, 25.0f);
-    o->neighbours[1] = car(712, 160.0f + dx, 1, 22.0f);
-}
-
-/* tests/smoke.c's dense scene with `neighbours` others around the ego. */
-static void dense_scene(ctrail_observation *o, uint32_t neighbours, uint64_t step) {
-    smoke_scene(o, step);
-    o->neighbour_count = neighbours;
-    float dx = 25.0f * (float)step;
-    for (uint32_t k = 0; k < neighbours; k++) {
-        o->neighbours[k] = car(k + 1, 60.0f + 15.0f * (float)k + dx, (int32_t)(k % 3), 22.0f + (float)(k % 5));
-    }
 }
 
 static int cycle_number;

@@ -650,6 +650,23 @@ unsafe fn take_replies(
     Ok(())
 }
 
+/// The observation and the replies of a call into the slot.
+///
+/// # Safety
+/// As [`take_observation`] and [`take_replies`].
+unsafe fn take_inputs(
+    slot: &mut Slot,
+    obs: *const CtrailObservation,
+    replies: *const CtrailText,
+    count: usize,
+) -> Result<(), i32> {
+    // SAFETY: the caller's contract, passed on.
+    unsafe {
+        take_observation(slot, obs)?;
+        take_replies(slot, replies, count)
+    }
+}
+
 /// Update: the `[0, 1]` reward of the step that led to `obs` steers the
 /// next recall's trust decay (SPEC §6.3); `obs` checks the ego's predicted
 /// step. Call it before [`ctrail_recall`] on every cycle but an episode's
@@ -711,9 +728,7 @@ pub unsafe extern "C" fn ctrail_recall(
         Err(code) => return code,
     };
     // SAFETY: the caller passes one observation and `reply_count` replies.
-    if let Err(code) = unsafe { take_observation(slot, obs) }
-        .and_then(|()| unsafe { take_replies(slot, replies, reply_count) })
-    {
+    if let Err(code) = unsafe { take_inputs(slot, obs, replies, reply_count) } {
         return code;
     }
     match recall(slot) {
@@ -804,9 +819,7 @@ pub unsafe extern "C" fn ctrail_plan_step(
         Err(code) => return code,
     };
     // SAFETY: the caller passes one observation and `reply_count` replies.
-    if let Err(code) = unsafe { take_observation(slot, obs) }
-        .and_then(|()| unsafe { take_replies(slot, replies, reply_count) })
-    {
+    if let Err(code) = unsafe { take_inputs(slot, obs, replies, reply_count) } {
         return code;
     }
     if !reward.is_nan() {

@@ -6,6 +6,7 @@
  * every check holds, else the number of the failed check. Built and run by
  * .ci/cabi.sh. */
 #include "ctrail.h"
+#include "scenes.h"
 
 #include <math.h>
 #include <pthread.h>
@@ -26,41 +27,10 @@ static _Alignas(16) unsigned char storage[64 * 1024];
         }                                                        \
     } while (0)
 
-static ctrail_vehicle car(uint32_t id, float x, int32_t lane, float speed) {
-    ctrail_vehicle v = {0};
-    v.id = id;
-    v.x = x;
-    v.y = 4.0f * (float)lane;
-    v.speed = speed;
-    v.lane = lane;
-    v.target_lane = lane;
-    v.target_speed = speed;
-    return v;
-}
-
-static void scene(ctrail_observation *o, uint64_t step) {
-    memset(o, 0, sizeof *o);
-    o->sequence = step;
-    o->time = (float)step;
-    o->scenario = CTRAIL_HIGHWAY;
-    o->lanes = 3;
-    o->speed_limit = 30.0f;
-    o->length = 2000.0f;
-    float dx = 25.0f * (float)step;
-    o->ego = car(659, 100.0f + dx, 1, 25.0f);
-    o->neighbour_count = 2;
-    o->neighbours[0] = car(992, 130.0f + dx, 2, 25.0f);
-    o->neighbours[1] = car(712, 160.0f + dx, 1, 22.0f);
-}
-
 /* One cycle of a 16-vehicle scene with five replies; its status. */
 static void *dense_cycle(void *status) {
     ctrail_observation o;
-    scene(&o, 0);
-    o.neighbour_count = 16;
-    for (uint32_t k = 0; k < 16; k++) {
-        o.neighbours[k] = car(k + 1, 60.0f + 15.0f * (float)k, (int32_t)(k % 3), 22.0f + (float)(k % 5));
-    }
+    dense_scene(&o, 16, 0);
     const char *reply = "Action: Faster\nRelation: [(659, 1, Back)]";
     ctrail_text replies[5];
     for (int k = 0; k < 5; k++) {
@@ -88,7 +58,7 @@ int main(void) {
     ctrail_observation obs;
     ctrail_plan_result plan;
     for (uint64_t step = 0; step < 3; step++) {
-        scene(&obs, step);
+        smoke_scene(&obs, step);
         float reward = step == 0 ? NAN : 0.8f;
         int32_t status = ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, reward, false, &plan);
         CHECK(10, status == CTRAIL_OK);
@@ -113,11 +83,11 @@ int main(void) {
 
     /* No valid answer: the plan degrades to UCB1 and still comes. */
     ctrail_text none[1] = {{NULL, 0}};
-    scene(&obs, 3);
+    smoke_scene(&obs, 3);
     CHECK(20, ctrail_plan_step(storage, sizeof storage, &obs, none, 1, 0.8f, false, &plan) == CTRAIL_OK);
     CHECK(21, plan.rule == 1 && plan.degraded == 1 && plan.c_t == 0.0f);
     /* The deadline missed: UCB1 too. */
-    scene(&obs, 4);
+    smoke_scene(&obs, 4);
     CHECK(22, ctrail_plan_step(storage, sizeof storage, &obs, replies, 1, 0.8f, true, &plan) == CTRAIL_OK);
     CHECK(23, plan.rule == 1 && plan.degraded == 3);
 
@@ -131,22 +101,22 @@ int main(void) {
     CHECK(33, ctrail_plan_step(storage, sizeof storage, NULL, replies, 1, NAN, false, &probe) == CTRAIL_ERR_NULL);
     CHECK(34, ctrail_plan_step(storage, sizeof storage, &obs, NULL, 1, NAN, false, &probe) == CTRAIL_ERR_NULL);
     CHECK(35, ctrail_plan_step(storage, sizeof storage, &obs, replies, 9, NAN, false, &probe) == CTRAIL_ERR_TOO_MANY_REPLIES);
-    scene(&obs, 5);
+    smoke_scene(&obs, 5);
     obs.scenario = 9;
     CHECK(36, ctrail_plan_step(storage, sizeof storage, &obs, replies, 1, NAN, false, &probe) == CTRAIL_ERR_OBSERVATION);
-    scene(&obs, 5);
+    smoke_scene(&obs, 5);
     obs.neighbour_count = 33;
     CHECK(37, ctrail_plan_step(storage, sizeof storage, &obs, replies, 1, NAN, false, &probe) == CTRAIL_ERR_OBSERVATION);
-    scene(&obs, 5);
+    smoke_scene(&obs, 5);
     obs.neighbours[1].speed = INFINITY;
     CHECK(38, ctrail_plan_step(storage, sizeof storage, &obs, replies, 1, NAN, false, &probe) == CTRAIL_ERR_OBSERVATION);
-    scene(&obs, 5);
+    smoke_scene(&obs, 5);
     obs.lanes = 1; /* the ego's lane 1 is not on a one-lane road */
     CHECK(39, ctrail_plan_step(storage, sizeof storage, &obs, replies, 1, NAN, false, &probe) == CTRAIL_ERR_PLANNER);
     CHECK(40, memcmp(&probe, &untouched, sizeof probe) == 0);
 
     /* After every refusal the planner still plans. */
-    scene(&obs, 5);
+    smoke_scene(&obs, 5);
     CHECK(41, ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, 0.8f, false, &plan) == CTRAIL_OK);
     CHECK(42, plan.action <= CTRAIL_SLOWER && plan.degraded == 0);
     /* Configuration: the defaults, a refused one, a smaller K. */
@@ -169,7 +139,7 @@ int main(void) {
     config.simulations = 10;
     CHECK(65, ctrail_planner_init_with(storage, sizeof storage, &config, 7) == CTRAIL_OK);
     CHECK(66, ctrail_plan(storage, sizeof storage, false, &plan) == CTRAIL_ERR_NO_RECALL);
-    scene(&obs, 0);
+    smoke_scene(&obs, 0);
     ctrail_recall_report report;
     CHECK(67, ctrail_recall(storage, sizeof storage, &obs, replies, 3, &report) == CTRAIL_OK);
     CHECK(68, report.queries == 3 && report.valid_answers == 1 && report.majority_action == CTRAIL_LANE_LEFT);
@@ -185,7 +155,7 @@ int main(void) {
     CHECK(81, ctrail_planner_init(other, sizeof other, 11) == CTRAIL_OK);
     for (uint64_t step = 0; step < 3; step++) {
         ctrail_plan_result one, three;
-        scene(&obs, step);
+        smoke_scene(&obs, step);
         float reward = step == 0 ? NAN : 0.6f;
         CHECK(82, ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, reward, false, &one) == CTRAIL_OK);
         if (step > 0) {
