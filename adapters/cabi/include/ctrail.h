@@ -11,17 +11,20 @@
  * m, m/s, m/s^2, rad, s.
  *
  * Memory and stack, measured on an emulated Cortex-M4F (thumbv7em, QEMU
- * mps2-an386, `bash .ci/mcu.sh`; the figures of its last run are in the
- * README's figures table):
- *   storage                 ctrail_planner_size() bytes, one per planner
- *   ctrail_config_default   no storage, < 100 bytes of stack
- *   ctrail_planner_init*    see CTRAIL_STACK_INIT
- *   ctrail_update           see CTRAIL_STACK_CYCLE (far less in practice)
- *   ctrail_recall           see CTRAIL_STACK_CYCLE
- *   ctrail_plan             see CTRAIL_STACK_CYCLE
- *   ctrail_plan_step        see CTRAIL_STACK_CYCLE
- * The stack needed does not grow with the number of vehicles: every
- * capacity is fixed. */
+ * mps2-an386, painted stack; `bash .ci/mcu.sh`, 2026-12-18, 3 to 17
+ * vehicles, K = 50, depth 10):
+ *   storage                 ctrail_planner_size(): 50 152 bytes on thumbv7em
+ *                           (50 336 on x86_64): the planner, its two worlds,
+ *                           one call's observation and parsed replies
+ *   ctrail_config_default   no storage, a few bytes of stack
+ *   ctrail_planner_init*    28.6 KB of stack, once per episode (the planner's
+ *                           blank worlds pass through the stack once)
+ *   ctrail_update           0.4 KB of stack
+ *   ctrail_recall           8.4 KB of stack (6.5 KB when no reply names an action)
+ *   ctrail_plan             4.4 KB of stack
+ *   ctrail_plan_step        the three in one call; not measured apart
+ * No call's stack grows with the number of vehicles or replies: every
+ * capacity is fixed, and no cycle's call builds a world on the stack. */
 #ifndef CTRAIL_H
 #define CTRAIL_H
 
