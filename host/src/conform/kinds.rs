@@ -452,6 +452,7 @@ fn metrics_kind(input: &Fields<'_>, params: &Fields<'_>, check: &mut Checker<'_>
     let reference = points(input, "reference")?;
     let config = metrics::MetricsConfig {
         delta: params.f32_or("delta", metrics::MetricsConfig::default().delta)?,
+        ..metrics::MetricsConfig::default()
     };
     let d = metrics::displacement(&planned, &reference).map_err(err);
     let (collided, off_road) = (input.bool("collided")?, input.bool("off_road")?);
