@@ -43,7 +43,16 @@ pub fn empty_world_into<const N: usize, const L: usize>(
     world: &mut World<N, L>,
     road: &RoadObservation,
 ) -> Result<(), SimError> {
-    let sim = sim_config(road.scenario)?;
+    empty_world_with(world, road, sim_config(road.scenario)?)
+}
+
+/// [`empty_world_into`] simulated with `sim` instead of the scenario's own
+/// settings (log replay gives the ego a target-speed grid of its own).
+pub fn empty_world_with<const N: usize, const L: usize>(
+    world: &mut World<N, L>,
+    road: &RoadObservation,
+    sim: super::SimConfig,
+) -> Result<(), SimError> {
     match road.scenario {
         Scenario::Highway => {
             let config = HighwayConfig {
@@ -113,10 +122,20 @@ pub fn world_from_observation_into<const N: usize, const L: usize, const K: usiz
     world: &mut World<N, L>,
     observation: &Observation<K>,
 ) -> Result<(), SimError> {
+    world_from_observation_with(world, observation, sim_config(observation.road.scenario)?)
+}
+
+/// [`world_from_observation_into`] simulated with `sim`: the ego's target
+/// speed snaps to `sim.target_speeds` instead of the scenario's grid.
+pub fn world_from_observation_with<const N: usize, const L: usize, const K: usize>(
+    world: &mut World<N, L>,
+    observation: &Observation<K>,
+    sim: super::SimConfig,
+) -> Result<(), SimError> {
     if !observation.is_finite() {
         return Err(SimError::NonFinite);
     }
-    empty_world_into(world, &observation.road)?;
+    empty_world_with(world, &observation.road, sim)?;
     let ego = vehicle_init(world, &observation.ego, None)?;
     world.push_vehicle(ego)?;
     let delay = world.config().idm.lane_change_delay;
@@ -172,8 +191,18 @@ pub fn reference_world<const N: usize, const L: usize>(
 
 /// One policy step of a [`reference_world`] (every vehicle on IDM).
 pub fn reference_step<const N: usize, const L: usize>(world: &mut World<N, L>) {
+    reference_step_watched(world, |_| {});
+}
+
+/// [`reference_step`] that shows `after_frame` every vehicle after each
+/// frame (the evaluation measures the reference driver's progress so).
+pub fn reference_step_watched<const N: usize, const L: usize>(
+    world: &mut World<N, L>,
+    mut after_frame: impl FnMut(&[Vehicle]),
+) {
     for _ in 0..world.config().frames_per_step() {
         world.idle_frame();
+        after_frame(world.vehicles());
     }
 }
 
@@ -407,7 +436,7 @@ mod tests {
         // README, "The core in numbers": update it when this changes.
         let size = core::mem::size_of::<crate::planner::Planner<World>>();
         // Two worlds (the model and the search's scratch) since issue 14.
-        assert_eq!(size, 43_728, "Planner<World> is {size} bytes");
+        assert_eq!(size, 43_744, "Planner<World> is {size} bytes");
     }
     #[test]
     fn a_world_survives_the_round_trip_through_an_observation() {
