@@ -5,10 +5,11 @@
 //!
 //! The three answer sources are the issue's: (a) correct relations and a
 //! sensible action ([`truthful`]), (b) the paper's error injection, 40 % of
-//! relations replaced by wrong ones from step 4 ([`injected`]); (c), garbage,
-//! needs no measure here.
+//! relations replaced by wrong ones from step 4 ([`injected`]); (c) replies
+//! that are no answer at all ([`Garbage`]).
 
 use crate::episode::{EpisodeConfig, EpisodeError, EpisodeLog, run_episode};
+use crate::llm::{LlmAnswer, LlmBackend, LlmCycle, LlmRequest};
 use crate::synthetic::{Advisor, SyntheticConfig, SyntheticLlm};
 use ctrail_core::Action;
 use ctrail_core::mcts::tree::RootAction;
@@ -44,6 +45,49 @@ pub fn injected(advisor: Advisor) -> SyntheticConfig {
         inject_from: Some(3),
         inject_share: 0.4,
         ..truthful(advisor)
+    }
+}
+
+/// (c): replies that are no answer at all — empty, prose, broken JSON,
+/// control characters — so that every cycle degrades.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Garbage;
+
+/// What [`Garbage`] says, sample `m` of cycle `t` saying entry `(m + t) % 7`.
+const JUNK: [&str; 7] = [
+    "",
+    "   ",
+    "I am not sure.",
+    "```json\n{\"speed\": fast}\n```",
+    "Action Faster Relation",
+    "\u{0}\u{7f}(((",
+    "Relation: [(1, 2, 3)]",
+];
+
+impl LlmBackend for Garbage {
+    fn name(&self) -> String {
+        "garbage".to_owned()
+    }
+
+    fn query(&mut self, request: &LlmRequest<'_>) -> LlmCycle {
+        let answers = (0..request.samples)
+            .map(|m| LlmAnswer {
+                text: Ok(JUNK
+                    .get((m + request.cycle as usize) % JUNK.len())
+                    .copied()
+                    .unwrap_or_default()
+                    .to_owned()),
+                latency: std::time::Duration::ZERO,
+                attempts: 1,
+                cached: false,
+            })
+            .collect();
+        LlmCycle {
+            answers,
+            elapsed: std::time::Duration::ZERO,
+            deadline_missed: false,
+            faults: Vec::new(),
+        }
     }
 }
 

@@ -1,19 +1,28 @@
 //! The closed loop of C-TRAIL on the compact simulator (paper Algorithm 1):
 //! each step observe, recall (prompt, `M` answers, parse, trust), plan,
-//! act, update — and, beside it, the reference driver of SPEC §9 from the
-//! same initial state, for ADE, FDE and success.
+//! act, update — scored as SPEC §9 says ([`crate::metrics`]): beside the
+//! episode the reference driver (highway-env's IDM with MOBIL in the ego's
+//! place) drives from the same initial state for the closed-loop progress,
+//! and from each cycle's state for the open-loop ADE, FDE and SR at `H`.
+//!
+//! The ego's driver is C-TRAIL's planner or a baseline ([`EgoDriver`]).
 
 use crate::llm::{LlmBackend, LlmFault, LlmRequest};
+use crate::metrics::{
+    EpisodeScore, EpisodeScorer, Odometer, Path, constant_velocity, planned_path,
+};
 use crate::prompt::commonsense_prompt;
-use ctrail_core::Config;
-use ctrail_core::metrics::{Displacement, MetricsConfig};
 use ctrail_core::observation::{Observation, Scenario};
 use ctrail_core::parse::{self, Reply};
 use ctrail_core::planner::{Ablation, Plan, PlanError, Planner, TrustReport, UpdateReport};
-use ctrail_core::sim::planning::{observe, reference_step, reference_world};
+use ctrail_core::sim::planning::{
+    observe, reference_step, reference_step_watched, reference_world,
+};
+use ctrail_core::sim::reward::{Rules, has_arrived};
 use ctrail_core::sim::setup::{SceneConfig, spawn_scene};
-use ctrail_core::sim::{SimError, StepOutcome, World};
-use serde::Serialize;
+use ctrail_core::sim::{SimError, StepOutcome, Vehicle, World};
+use ctrail_core::{Action, Config};
+use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::time::{Duration, Instant};
 
@@ -21,7 +30,7 @@ use std::time::{Duration, Instant};
 pub type EpisodeWorld = World;
 
 /// What an episode runs.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeConfig {
     /// The scenario.
     pub scenario: Scenario,
@@ -43,10 +52,29 @@ pub struct EpisodeConfig {
     pub scene: SceneConfig,
     /// What the search simulates.
     pub world_model: WorldModelSource,
+    /// Who drives the ego.
+    #[serde(default)]
+    pub driver: EgoDriver,
+}
+
+/// Who drives the ego: C-TRAIL's planner or one of SPEC §9's baselines.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EgoDriver {
+    /// The planner with its LLM (its ablation switches included).
+    #[default]
+    Planner,
+    /// Constant velocity: `IDLE` every step in the closed loop, the current
+    /// velocity extrapolated in the open loop.
+    ConstantVelocity,
+    /// highway-env's IDM with MOBIL (log replay only: in simulation it is
+    /// the reference driver itself).
+    Idm,
 }
 
 /// Where the planner's world model comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum WorldModelSource {
     /// A copy of the simulator's true state (IDM exponents, lane-change
     /// timers and all), as rl-agents' MCTS deep-copies highway-env: the
@@ -71,7 +99,21 @@ impl Default for EpisodeConfig {
             ablation: Ablation::default(),
             scene: SceneConfig::SEEN,
             world_model: WorldModelSource::Simulator,
+            driver: EgoDriver::Planner,
         }
+    }
+}
+
+/// highway-env's episode length of `scenario`, policy steps (SPEC §9.1):
+/// highway-v0's `duration` 40, merge-v0 at most 40 (it ends once the ego
+/// passes `x = 370` m), roundabout-v0 11, intersection-v0 13. The
+/// simulator ends each episode there itself; this is the cap to run to.
+#[must_use]
+pub const fn episode_steps(scenario: Scenario) -> u32 {
+    match scenario {
+        Scenario::Highway | Scenario::Merge => 40,
+        Scenario::Roundabout => 11,
+        Scenario::Intersection => 13,
     }
 }
 
@@ -82,6 +124,9 @@ pub enum EpisodeError {
     Sim(SimError),
     /// The planner refused its input.
     Planner(String),
+    /// The driver cannot drive here (the IDM driver in simulation, where it
+    /// is the reference).
+    Driver(EgoDriver),
 }
 
 impl fmt::Display for EpisodeError {
@@ -89,6 +134,10 @@ impl fmt::Display for EpisodeError {
         match self {
             EpisodeError::Sim(e) => write!(f, "simulator: {e}"),
             EpisodeError::Planner(e) => write!(f, "planner: {e}"),
+            EpisodeError::Driver(d) => write!(
+                f,
+                "the {d:?} driver does not drive simulated episodes: there it is the reference"
+            ),
         }
     }
 }
@@ -160,18 +209,14 @@ pub struct EpisodeLog {
     pub backend: String,
     /// The initial observation.
     pub initial: Observation,
-    /// Every step.
+    /// Every step the planner planned (none for a baseline driver).
     pub steps: Vec<StepRecord>,
     /// Whether the ego crashed.
     pub crashed: bool,
     /// Whether the ego left the road.
     pub off_road: bool,
-    /// ADE against the reference driver, m (SPEC §9).
-    pub ade: Option<f32>,
-    /// FDE against the reference driver, m.
-    pub fde: Option<f32>,
-    /// Success (SPEC §9).
-    pub success: Option<bool>,
+    /// Its closed- and open-loop figures (SPEC §9).
+    pub score: EpisodeScore,
 }
 
 impl EpisodeLog {
@@ -213,10 +258,11 @@ pub fn spawn_world(config: &EpisodeConfig) -> Result<EpisodeWorld, SimError> {
     spawn_scene(config.scenario, &config.scene, config.seed)
 }
 
-/// Whether an episode ends after a step with this outcome.
+/// Whether an episode ends after a step with this outcome (SPEC §9.1): a
+/// crash, leaving the road, or the scenario's own end.
 #[must_use]
 pub fn ends_episode(outcome: &StepOutcome) -> bool {
-    outcome.terminated || outcome.truncated || outcome.crashed
+    outcome.terminated || outcome.truncated || outcome.crashed || !outcome.on_road
 }
 
 /// One cycle of recall and plan: the prompt of `observation`, `M` answers
@@ -301,103 +347,180 @@ pub fn plan_cycle(
 
 /// Runs one episode with `backend` answering; `on_step` sees each cycle as
 /// it completes (for progress and tables).
+///
+/// # Errors
+/// When the scene cannot be spawned or stepped, or the planner refuses its
+/// input.
 pub fn run_episode(
     config: &EpisodeConfig,
     backend: &mut dyn LlmBackend,
     mut on_step: impl FnMut(&StepRecord),
 ) -> Result<EpisodeLog, EpisodeError> {
-    let mut world = spawn_world(config)?;
-    let mut reference = reference_world(&world)?;
-    let ego_id = world.ego().map(|e| e.id).ok_or(SimError::NoEgo)?;
-    let mut planner: Planner<EpisodeWorld> =
-        Planner::new(config.core, config.ablation, config.seed);
-    let initial: Observation = observe(&world, 0)?;
-    let mut observation = initial.clone();
     let mut steps = Vec::new();
-    let mut displacement = Displacement::new();
-    let (mut crashed, mut off_road) = (false, false);
-
-    for step in 0..config.steps {
-        let model = match config.world_model {
-            WorldModelSource::Simulator => Some(world.clone()),
-            WorldModelSource::Observation => None,
-        };
-        let mut cycle = plan_cycle(
-            config,
-            &mut planner,
-            backend,
-            &observation,
-            u64::from(step),
-            model,
-        )?;
-
-        let outcome = world.step(cycle.plan.action)?;
-        reference_step(&mut reference);
-        let next: Observation = observe(&world, u64::from(step) + 1)?;
-
-        let start = Instant::now();
-        let update = planner
-            .update(&next, outcome.reward)
-            .map_err(|e| EpisodeError::Planner(e.to_string()))?;
-        cycle.latency.update_ms = ms(start.elapsed());
-
-        let ego = [next.ego.x, next.ego.y];
-        let reference_ego = reference
-            .vehicles()
-            .iter()
-            .find(|v| v.id == ego_id)
-            .map_or(ego, |v| [v.position.x, v.position.y]);
-        if displacement.push(ego, reference_ego).is_err() {
-            return Err(EpisodeError::Sim(SimError::NonFinite));
-        }
-        crashed |= outcome.crashed;
-        off_road |= !outcome.on_road;
-        let record = StepRecord {
-            step,
-            observation: observation.clone(),
-            cycle,
-            reward: outcome.reward,
-            update,
-            crashed: outcome.crashed,
-            on_road: outcome.on_road,
-            ego,
-            reference: reference_ego,
-        };
+    let (initial, score) = drive(config, backend, |record| {
         on_step(&record);
         steps.push(record);
-        observation = next;
-        if ends_episode(&outcome) {
-            break;
-        }
-    }
-    let (ade, fde, success) = score(&displacement, crashed, off_road, &config.core.metrics);
+    })?;
     Ok(EpisodeLog {
         config: config.clone(),
         backend: backend.name(),
         initial,
         steps,
-        crashed,
-        off_road,
-        ade,
-        fde,
-        success,
+        crashed: score.crashed,
+        off_road: score.off_road,
+        score,
     })
 }
 
-/// ADE, FDE and success of an episode (SPEC §9) under the configured
-/// `metrics` (its δ), each `None` when the episode has no step.
-#[must_use]
-pub fn score(
-    displacement: &Displacement,
-    crashed: bool,
-    off_road: bool,
-    metrics: &MetricsConfig,
-) -> (Option<f32>, Option<f32>, Option<bool>) {
-    (
-        displacement.ade().ok(),
-        displacement.fde().ok(),
-        displacement.success(crashed, off_road, metrics).ok(),
-    )
+/// [`run_episode`] that keeps no step: only the score (the evaluation's
+/// episodes).
+///
+/// # Errors
+/// As [`run_episode`].
+pub fn score_episode(
+    config: &EpisodeConfig,
+    backend: &mut dyn LlmBackend,
+) -> Result<EpisodeScore, EpisodeError> {
+    drive(config, backend, |_| {}).map(|(_, score)| score)
+}
+
+/// The ego's position, speed and acceleration among `vehicles`.
+fn ego_frame(vehicles: &[Vehicle], ego: usize) -> Option<([f32; 2], f32, f32)> {
+    vehicles
+        .get(ego)
+        .map(|v| ([v.position.x, v.position.y], v.speed, v.action.acceleration))
+}
+
+/// The position of vehicle `id` among `vehicles`.
+fn position_of(vehicles: &[Vehicle], id: u32) -> Option<[f32; 2]> {
+    vehicles
+        .iter()
+        .find(|v| v.id == id)
+        .map(|v| [v.position.x, v.position.y])
+}
+
+/// SPEC §9.2's reference from `world`'s state: the ego handed to the
+/// IDM/MOBIL driver, its positions after each of `steps` policy steps.
+///
+/// # Errors
+/// When the world has no ego.
+pub fn reference_forecast(world: &EpisodeWorld, steps: usize) -> Result<Path, SimError> {
+    let id = world.ego().map(|e| e.id).ok_or(SimError::NoEgo)?;
+    let mut reference = reference_world(world)?;
+    let mut path = Path::new();
+    for _ in 0..steps.min(path.capacity()) {
+        reference_step(&mut reference);
+        let Some(p) = position_of(reference.vehicles(), id) else {
+            break;
+        };
+        let _ = path.push(p);
+    }
+    Ok(path)
+}
+
+/// highway-env's `has_arrived` for the ego at the end, where the scenario
+/// has a goal (intersection); `None` elsewhere.
+fn arrived(world: &EpisodeWorld) -> Option<bool> {
+    match (world.rules(), world.ego()) {
+        (Rules::Intersection(r), Some(ego)) => Some(has_arrived(world.road(), ego, r)),
+        (Rules::Intersection(_), None) => Some(false),
+        _ => None,
+    }
+}
+
+/// The closed loop itself: every step plan (or the baseline's action),
+/// score the cycle against the reference's forecast, act, update; `keep`
+/// takes each planned step's record.
+fn drive(
+    config: &EpisodeConfig,
+    backend: &mut dyn LlmBackend,
+    mut keep: impl FnMut(StepRecord),
+) -> Result<(Observation, EpisodeScore), EpisodeError> {
+    if config.driver == EgoDriver::Idm {
+        return Err(EpisodeError::Driver(config.driver));
+    }
+    let mut world = spawn_world(config)?;
+    let mut reference = reference_world(&world)?;
+    let ego_index = world.ego_index().ok_or(SimError::NoEgo)?;
+    let ego_id = world.ego().map(|e| e.id).ok_or(SimError::NoEgo)?;
+    let mut planner: Planner<EpisodeWorld> =
+        Planner::new(config.core, config.ablation, config.seed);
+    let initial: Observation = observe(&world, 0)?;
+    let start = [initial.ego.x, initial.ego.y];
+    let mut scorer = EpisodeScorer::new(&config.core.metrics, start);
+    let mut odometer = Odometer::new(start);
+    let dt = 1.0 / f32::from(world.config().policy_frequency.max(1));
+    let mut observation = initial.clone();
+
+    for step in 0..config.steps {
+        let cycle = match config.driver {
+            EgoDriver::Planner => {
+                let model = match config.world_model {
+                    WorldModelSource::Simulator => Some(world.clone()),
+                    WorldModelSource::Observation => None,
+                };
+                Some(plan_cycle(
+                    config,
+                    &mut planner,
+                    backend,
+                    &observation,
+                    u64::from(step),
+                    model,
+                )?)
+            }
+            EgoDriver::ConstantVelocity | EgoDriver::Idm => None,
+        };
+        let horizon = scorer.horizon().min((config.steps - step) as usize);
+        let planned = match &cycle {
+            Some(c) => planned_path(&c.plan),
+            None => constant_velocity(&observation.ego, horizon, dt),
+        };
+        scorer.cycle(&planned, &reference_forecast(&world, horizon)?);
+        if let Some(c) = &cycle {
+            scorer.plan(&c.plan);
+        }
+
+        let action = cycle.as_ref().map_or(Action::Idle, |c| c.plan.action);
+        let outcome = world.step_watched(action, |_, vehicles| {
+            if let Some((p, speed, accel)) = ego_frame(vehicles, ego_index) {
+                scorer.frame(p, speed, accel);
+            }
+        })?;
+        reference_step_watched(&mut reference, |vehicles| {
+            if let Some(p) = position_of(vehicles, ego_id) {
+                odometer.frame(p);
+            }
+        });
+        scorer.step(outcome.reward, outcome.crashed, outcome.on_road);
+        let next: Observation = observe(&world, u64::from(step) + 1)?;
+        if let Some(mut cycle) = cycle {
+            let start = Instant::now();
+            let update = planner
+                .update(&next, outcome.reward)
+                .map_err(|e| EpisodeError::Planner(e.to_string()))?;
+            cycle.latency.update_ms = ms(start.elapsed());
+            let ego = [next.ego.x, next.ego.y];
+            keep(StepRecord {
+                step,
+                observation,
+                cycle,
+                reward: outcome.reward,
+                update,
+                crashed: outcome.crashed,
+                on_road: outcome.on_road,
+                ego,
+                reference: position_of(reference.vehicles(), ego_id).unwrap_or(ego),
+            });
+        }
+        observation = next;
+        if ends_episode(&outcome) {
+            break;
+        }
+    }
+    let score = scorer
+        .finish(config.seed, odometer.distance, arrived(&world))
+        .map_err(|_| EpisodeError::Sim(SimError::NonFinite))?;
+    Ok((initial, score))
 }
 
 fn ms(d: Duration) -> f64 {

@@ -16,6 +16,7 @@ pub mod dataset;
 pub mod episode;
 pub mod eval;
 pub mod llm;
+pub mod metrics;
 pub mod prompt;
 pub mod replay;
 pub mod serve;

@@ -6,9 +6,10 @@
 //! - `ctrail replay`: the closed loop on a highD recording: C-TRAIL drives
 //!   logged cars while the others move as logged, scored against the
 //!   logged human trajectories.
-//! - `ctrail eval`: the paper's results and ablation tables re-run over
-//!   scenarios, settings, methods and seeds, as Markdown, CSV, JSON and a
-//!   figure.
+//! - `ctrail eval`: the evaluation grid of SPEC §9 — the paper's results
+//!   and ablation tables and the closed-loop figures — over scenarios,
+//!   methods, budgets, advice and seeds, as Markdown, CSV, JSON and
+//!   figures; `--shard I/N` and `ctrail eval merge` split it over machines.
 //! - `ctrail serve`: the planner as a process, answering a co-located
 //!   controller's observations with plans over iceoryx2 shared memory.
 //! - `ctrail bridge`: the planner on standard input and output, a JSON
@@ -40,9 +41,10 @@ enum Command {
     /// Drive logged cars of a highD recording with C-TRAIL while the others
     /// move as logged; score against the human drivers (ADE, FDE, SR).
     Replay(cli::replay::ReplayArgs),
-    /// Re-run the paper's results and ablation tables: ADE, FDE and SR per
-    /// environment and method over seeds (Markdown, CSV, JSON, SVG).
-    Eval(cli::eval::EvalArgs),
+    /// The evaluation grid (SPEC §9): closed-loop crash rate, success and
+    /// return and the paper's open-loop ADE, FDE and SR per environment,
+    /// method, budget and advice over seeds (Markdown, CSV, JSON, SVG).
+    Eval(Box<cli::eval::EvalArgs>),
     /// Serve plans to a co-located controller over iceoryx2 shared memory
     /// (ctrail/observation in, ctrail/plan out) until SIGINT or SIGTERM.
     Serve(cli::serve::ServeArgs),

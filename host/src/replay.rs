@@ -14,7 +14,9 @@
 //!    as highway-env's IDM with MOBIL);
 //! 3. the ego executes the plan: one step of the compact simulator in the
 //!    world that observation describes, whose others start from their
-//!    logged states;
+//!    logged states (the ego's target speeds: [`anchored_target_speeds`],
+//!    a grid around its logged speed, since highD cars drive 20–40 m/s and
+//!    highway-env's grid is 20, 25, 30);
 //! 4. the ego's new state meets the others where the log has them at the
 //!    next step's frame: its 5 m × 2 m box (highway-env's vehicle) touching
 //!    a logged vehicle's box (its logged size) is a collision, as is one
@@ -22,23 +24,35 @@
 //!    step's reward to 0;
 //! 5. `update` sees the next observation and the step's reward.
 //!
-//! ADE, FDE and success (SPEC §9) compare the ego's positions after each
-//! step with its logged positions at the same frames, in the dataset's
-//! metres. rounD has no lane layout in its CSV files (its geometry is a
+//! Scored as SPEC §9 says ([`crate::metrics`]), in the dataset's metres:
+//! closed loop, the ego's progress against the logged driver's over the
+//! same frames; open loop, each cycle's plan against the logged positions
+//! of the next `H` steps (cut where the log ends). The ego's driver is the
+//! planner or a baseline ([`EgoDriver`]): constant velocity, or
+//! highway-env's IDM with MOBIL in the ego's place. rounD has no lane layout in its CSV files (its geometry is a
 //! map of its own), so only highD recordings replay; rounD ones load
 //! ([`crate::dataset::round`]) for other uses.
 
 use crate::dataset::{Layout, Recording, Track, TrackState};
-use crate::episode::{CycleRecord, EpisodeConfig, EpisodeError, EpisodeWorld, plan_cycle, score};
+use crate::episode::{
+    CycleRecord, EgoDriver, EpisodeConfig, EpisodeError, EpisodeWorld, plan_cycle,
+    reference_forecast,
+};
 use crate::llm::LlmBackend;
-use ctrail_core::metrics::Displacement;
+use crate::metrics::{
+    EpisodeScore, EpisodeScorer, Estimate, Odometer, Path, constant_velocity, planned_path,
+};
+use ctrail_core::Action;
 use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_core::planner::{Planner, UpdateReport};
 use ctrail_core::sim::collision::{Body, is_colliding};
 use ctrail_core::sim::kinematics::{LENGTH, WIDTH};
-use ctrail_core::sim::planning::{observe, world_from_observation};
+use ctrail_core::sim::planning::{
+    observe, reference_step_watched, reference_world, world_from_observation_in,
+};
+use ctrail_core::sim::reward;
 use ctrail_core::sim::setup::sim_config;
-use ctrail_core::sim::{SimConfig, SimError, Vec2};
+use ctrail_core::sim::{SimConfig, SimError, StepOutcome, TargetSpeeds, Vec2};
 use serde::Serialize;
 use std::f32::consts::PI;
 use std::fmt;
@@ -86,6 +100,31 @@ impl ReplayConfig {
 /// The simulator's settings on a highway (its policy step is the replay's).
 fn highway_sim() -> SimConfig {
     sim_config(Scenario::Highway).unwrap_or_default()
+}
+
+/// Spacing of the replayed ego's target speeds: highway-env's (20, 25,
+/// 30 m/s), m/s.
+pub const TARGET_SPEED_SPACING: f32 = 5.0;
+
+/// The replayed ego's target speeds: `logged` (its speed where the replay
+/// starts) and up to two steps of [`TARGET_SPEED_SPACING`] below it (none
+/// below 0) and two above — so `IDLE` keeps the logged speed and
+/// `FASTER`/`SLOWER` move by highway-env's step from there. highway-env's
+/// own grid, 20, 25 and 30 m/s, would make a driver logged at 35 m/s brake
+/// to 30 at the first step.
+///
+/// # Errors
+/// When `logged` is not finite.
+pub fn anchored_target_speeds(logged: f32) -> Result<TargetSpeeds, SimError> {
+    if !logged.is_finite() {
+        return Err(SimError::NonFinite);
+    }
+    let logged = logged.max(0.0);
+    let below = (logged / TARGET_SPEED_SPACING).floor().clamp(0.0, 2.0) as i32;
+    let values: heapless::Vec<f32, 5> = (-below..=2)
+        .map(|k| logged + k as f32 * TARGET_SPEED_SPACING)
+        .collect();
+    TargetSpeeds::new(&values)
 }
 
 /// The recording's frame `seconds` after `frame`.
@@ -159,6 +198,7 @@ impl From<EpisodeError> for ReplayError {
         match e {
             EpisodeError::Sim(e) => ReplayError::Sim(e),
             EpisodeError::Planner(e) => ReplayError::Planner(e),
+            e @ EpisodeError::Driver(_) => ReplayError::Planner(e.to_string()),
         }
     }
 }
@@ -365,12 +405,11 @@ pub struct ReplayLog {
     pub crashed: bool,
     /// Whether the ego left the road.
     pub off_road: bool,
-    /// ADE against the logged trajectory, m (SPEC §9).
-    pub ade: Option<f32>,
-    /// FDE against the logged trajectory, m.
-    pub fde: Option<f32>,
-    /// Success (SPEC §9).
-    pub success: Option<bool>,
+    /// The ego's target speeds ([`anchored_target_speeds`]), m/s.
+    pub target_speeds: Vec<f32>,
+    /// Its closed- and open-loop figures against the logged driver
+    /// (SPEC §9).
+    pub score: EpisodeScore,
 }
 
 /// The observation of `ego` (already in the road frame) among the logged
@@ -459,8 +498,86 @@ fn x_extent(recording: &Recording) -> f32 {
         .fold(0.0, f32::max)
 }
 
+/// The logged positions of `track` at `frame`, `frame + per_step`, … —
+/// `steps` of them at most, fewer where the log ends (SPEC §9.2's
+/// reference in replay).
+fn logged_path(track: &Track, frame: u32, per_step: u32, steps: usize) -> Path {
+    (0..steps as u32)
+        .map_while(|k| track.at(frame.saturating_add(k.saturating_mul(per_step))))
+        .map(|s| [s.x, s.y])
+        .collect()
+}
+
+/// One replay step of the ego in `world` by `driver` (the planner's
+/// `action`, `IDLE`, or IDM with MOBIL in the ego's place): its new state
+/// in `world`'s frame, the step's outcome, and `frame` seeing the ego's
+/// position, heading, speed and acceleration after each simulator frame.
+fn drive_step(
+    world: &mut EpisodeWorld,
+    driver: EgoDriver,
+    action: Action,
+    mut frame: impl FnMut(u16, Vec2, f32, f32, f32),
+) -> Result<(VehicleObservation, StepOutcome), ReplayError> {
+    let ego_index = world.ego_index().ok_or(SimError::NoEgo)?;
+    if driver != EgoDriver::Idm {
+        let outcome = world.step_watched(action, |k, vehicles| {
+            if let Some(v) = vehicles.get(ego_index) {
+                frame(k, v.position, v.heading, v.speed, v.action.acceleration);
+            }
+        })?;
+        let after: Observation = observe(world, 1)?;
+        return Ok((after.ego, outcome));
+    }
+    // The ego as highway-env's IDMVehicle: the reference world steps every
+    // vehicle on IDM; the step's reward is the scenario's for the ego's new
+    // state, and its crash the reference world's.
+    let before: Observation = observe(world, 1)?;
+    let id = before.ego.id;
+    let mut idm = reference_world(world)?;
+    let mut k = 0u16;
+    reference_step_watched(&mut idm, |vehicles| {
+        if let Some(v) = vehicles.iter().find(|v| v.id == id) {
+            frame(k, v.position, v.heading, v.speed, v.action.acceleration);
+        }
+        k += 1;
+    });
+    let v = idm
+        .vehicles()
+        .iter()
+        .find(|v| v.id == id)
+        .copied()
+        .ok_or(SimError::NoEgo)?;
+    let rank = |lane| {
+        idm.road()
+            .index(lane)
+            .map_or(before.ego.lane, |i| i32::from(i.id))
+    };
+    let after = VehicleObservation {
+        id,
+        x: v.position.x,
+        y: v.position.y,
+        heading: v.heading,
+        speed: v.speed,
+        accel: v.action.acceleration,
+        lane: rank(v.lane),
+        target_lane: rank(v.target_lane),
+        target_speed: v.target_speed,
+    };
+    let alone = Observation {
+        ego: after,
+        neighbours: heapless::Vec::new(),
+        ..before
+    };
+    let scored: EpisodeWorld = world_from_observation_in(&alone, *world.config())?;
+    let outcome = StepOutcome {
+        crashed: v.crashed,
+        ..reward::evaluate(&scored, Action::Idle)
+    };
+    Ok((after, outcome))
+}
+
 /// Replays `config.ego` through `recording` with `backend` answering;
-/// `on_step` sees each step as it completes.
+/// `on_step` sees each step the planner planned as it completes.
 ///
 /// # Errors
 /// When the recording has no lanes, the ego is unknown or not tracked at
@@ -489,44 +606,90 @@ pub fn run_replay(
         })?;
     let per_step = frames_per_step(recording);
     let episode = &config.episode;
+    let target_speeds = anchored_target_speeds(start.speed())?;
+    let sim = SimConfig {
+        target_speeds,
+        ..highway_sim()
+    };
     let mut planner: Planner<EpisodeWorld> =
         Planner::new(episode.core, episode.ablation, episode.seed);
     let mut ego = frame_map.observe(config.ego, start);
     let mut frame = config.start_frame;
     let mut obs = observation(recording, &frame_map, config, ego, frame, 0);
     let mut steps = Vec::new();
-    let mut displacement = Displacement::new();
-    let (mut crashed, mut off_road) = (false, false);
+    let mut scorer = EpisodeScorer::new(&episode.core.metrics, [start.x, start.y]);
+    let mut odometer = Odometer::new([start.x, start.y]);
+    let to_dataset = |path: &Path| -> Path {
+        path.iter()
+            .map(|p| {
+                let (x, y) = frame_map.to_dataset(p[0], p[1]);
+                [x, y]
+            })
+            .collect()
+    };
+    let dt = 1.0 / f32::from(sim.policy_frequency.max(1));
 
     for step in 0..episode.steps {
         let next_frame = frame.saturating_add(per_step);
         let Some(logged) = track.at(next_frame) else {
             break; // The log ends: nothing to compare with.
         };
-        let mut cycle = plan_cycle(episode, &mut planner, backend, &obs, u64::from(step), None)?;
-        let mut world: EpisodeWorld = world_from_observation(&obs)?;
-        let ego_index = world.ego_index().ok_or(SimError::NoEgo)?;
+        let mut world: EpisodeWorld = world_from_observation_in(&obs, sim)?;
+        let cycle = match episode.driver {
+            EgoDriver::Planner => Some(plan_cycle(
+                episode,
+                &mut planner,
+                backend,
+                &obs,
+                u64::from(step),
+                Some(world.clone()),
+            )?),
+            EgoDriver::ConstantVelocity | EgoDriver::Idm => None,
+        };
+        let horizon = scorer.horizon();
+        let planned = match (&cycle, episode.driver) {
+            (Some(c), _) => planned_path(&c.plan),
+            (None, EgoDriver::Idm) => reference_forecast(&world, horizon)?,
+            (None, _) => constant_velocity(&obs.ego, horizon, dt),
+        };
+        scorer.cycle(
+            &to_dataset(&planned),
+            &logged_path(track, next_frame, per_step, horizon),
+        );
+        if let Some(c) = &cycle {
+            scorer.plan(&c.plan);
+        }
         let sim_rate = f32::from(world.config().simulation_frequency.max(1));
-        // The ego after every simulator frame, to meet the log at the
-        // frame nearest in time: at 1 s apart, oncoming boxes pass through
-        // each other unseen.
-        let mut path = Vec::with_capacity(usize::from(world.config().frames_per_step()));
-        let outcome = world.step_watched(cycle.plan.action, |k, vehicles| {
-            if let Some(v) = vehicles.get(ego_index) {
-                path.push((k, v.position, v.heading));
+        let action = cycle.as_ref().map_or(Action::Idle, |c| c.plan.action);
+        // The ego after every simulator frame meets the log at the frame
+        // nearest in time: at 1 s apart, oncoming boxes pass through each
+        // other unseen.
+        let mut collided_with = None;
+        let (after, outcome) = drive_step(
+            &mut world,
+            episode.driver,
+            action,
+            |k, p, h, speed, accel| {
+                let (x, y) = frame_map.to_dataset(p.x, p.y);
+                scorer.frame([x, y], speed, accel);
+                if collided_with.is_none() {
+                    let log_frame = frame_after(recording, frame, f32::from(k + 1) / sim_rate);
+                    let heading = frame_map.heading_to_dataset(h);
+                    collided_with =
+                        log_collision(recording, config, direction, (x, y), heading, log_frame);
+                }
+            },
+        )?;
+        for f in frame.saturating_add(1)..=next_frame {
+            if let Some(s) = track.at(f) {
+                odometer.frame([s.x, s.y]);
             }
-        })?;
-        let after: Observation = observe(&world, u64::from(step) + 1)?;
-        ego = after.ego;
+        }
+        ego = after;
         let at = frame_map.to_dataset(ego.x, ego.y);
-        let collided_with = path.iter().find_map(|(k, p, h)| {
-            let log_frame = frame_after(recording, frame, f32::from(k + 1) / sim_rate);
-            let at = frame_map.to_dataset(p.x, p.y);
-            let heading = frame_map.heading_to_dataset(*h);
-            log_collision(recording, config, direction, at, heading, log_frame)
-        });
         let step_crashed = outcome.crashed || collided_with.is_some();
         let reward = if step_crashed { 0.0 } else { outcome.reward };
+        scorer.step(reward, step_crashed, outcome.on_road);
         let next = observation(
             recording,
             &frame_map,
@@ -535,50 +698,47 @@ pub fn run_replay(
             next_frame,
             u64::from(step) + 1,
         );
-        let started = std::time::Instant::now();
-        let update = planner
-            .update(&next, reward)
-            .map_err(|e| ReplayError::Planner(e.to_string()))?;
-        cycle.latency.update_ms = started.elapsed().as_secs_f64() * 1e3;
-        let logged = [logged.x, logged.y];
-        displacement
-            .push([at.0, at.1], logged)
-            .map_err(|_| ReplayError::Sim(SimError::NonFinite))?;
-        crashed |= step_crashed;
-        off_road |= !outcome.on_road;
-        let record = ReplayStep {
-            step,
-            frame,
-            observation: obs,
-            cycle,
-            reward,
-            update,
-            crashed: step_crashed,
-            collided_with,
-            on_road: outcome.on_road,
-            ego: [at.0, at.1],
-            logged,
-        };
-        on_step(&record);
-        steps.push(record);
+        if let Some(mut cycle) = cycle {
+            let started = std::time::Instant::now();
+            let update = planner
+                .update(&next, reward)
+                .map_err(|e| ReplayError::Planner(e.to_string()))?;
+            cycle.latency.update_ms = started.elapsed().as_secs_f64() * 1e3;
+            let record = ReplayStep {
+                step,
+                frame,
+                observation: obs,
+                cycle,
+                reward,
+                update,
+                crashed: step_crashed,
+                collided_with,
+                on_road: outcome.on_road,
+                ego: [at.0, at.1],
+                logged: [logged.x, logged.y],
+            };
+            on_step(&record);
+            steps.push(record);
+        }
         obs = next;
         frame = next_frame;
         if step_crashed || !outcome.on_road {
             break;
         }
     }
-    let (ade, fde, success) = score(&displacement, crashed, off_road, &episode.core.metrics);
+    let score = scorer
+        .finish(u64::from(config.ego), odometer.distance, None)
+        .map_err(|_| ReplayError::Sim(SimError::NonFinite))?;
     Ok(ReplayLog {
         config: config.clone(),
         recording: recording.id,
         backend: backend.name(),
         frame: frame_map,
         steps,
-        crashed,
-        off_road,
-        ade,
-        fde,
-        success,
+        crashed: score.crashed,
+        off_road: score.off_road,
+        target_speeds: target_speeds.as_slice().to_vec(),
+        score,
     })
 }
 
@@ -611,44 +771,20 @@ pub fn segments(recording: &Recording, steps: u32, count: usize) -> Vec<(u32, u3
         .collect()
 }
 
-/// A mean with the half-width of its 95 % Student-t interval (SPEC §9).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Estimate {
-    /// The mean.
-    pub mean: f32,
-    /// Half-width of the 95 % interval (0 for one sample).
-    pub half_width: f32,
-    /// Samples.
-    pub samples: u32,
-}
-
-impl Estimate {
-    /// The estimate of `values` (non-finite ones are not counted); `None`
-    /// for none.
-    #[must_use]
-    pub fn of(values: impl IntoIterator<Item = f32>) -> Option<Estimate> {
-        let mut m = ctrail_core::metrics::MeanInterval::new();
-        for v in values {
-            let _ = m.push(v);
-        }
-        Some(Estimate {
-            mean: m.mean().ok()?,
-            half_width: m.half_width().ok()?,
-            samples: m.len(),
-        })
-    }
-}
-
-/// What a set of replays scores (the paper's table row for a dataset).
+/// What a set of replays scores (the paper's table row for a dataset):
+/// per segment its open-loop means over its cycles and its closed-loop
+/// outcome, then the estimates over segments (SPEC §9).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ReplaySummary {
     /// Replays.
     pub segments: usize,
-    /// ADE over replays, m.
+    /// Open-loop ADE over replays, m.
     pub ade: Option<Estimate>,
-    /// FDE over replays, m.
+    /// Open-loop FDE over replays, m.
     pub fde: Option<Estimate>,
-    /// Successful replays among those scored.
+    /// Open-loop SR over replays, as a share.
+    pub sr: Option<Estimate>,
+    /// Closed-loop successes among the replays.
     pub success: ctrail_core::metrics::Rate,
     /// Replays that ended in a collision.
     pub collisions: usize,
@@ -662,8 +798,8 @@ pub struct ReplaySummary {
 #[must_use]
 pub fn summarize(logs: &[ReplayLog]) -> ReplaySummary {
     let mut success = ctrail_core::metrics::Rate::default();
-    for hit in logs.iter().filter_map(|l| l.success) {
-        success.push(hit);
+    for log in logs {
+        success.push(log.score.success);
     }
     let steps = logs.iter().map(|l| l.steps.len()).sum();
     let degraded = logs
@@ -671,10 +807,14 @@ pub fn summarize(logs: &[ReplayLog]) -> ReplaySummary {
         .flat_map(|l| &l.steps)
         .filter(|s| s.cycle.plan.degraded.is_some())
         .count();
+    let open = |f: fn(&ctrail_core::metrics::OpenLoop) -> Result<f64, _>| {
+        Estimate::of(logs.iter().filter_map(|l| f(&l.score.open_loop).ok()))
+    };
     ReplaySummary {
         segments: logs.len(),
-        ade: Estimate::of(logs.iter().filter_map(|l| l.ade)),
-        fde: Estimate::of(logs.iter().filter_map(|l| l.fde)),
+        ade: open(ctrail_core::metrics::OpenLoop::ade),
+        fde: open(ctrail_core::metrics::OpenLoop::fde),
+        sr: open(ctrail_core::metrics::OpenLoop::sr),
         success,
         collisions: logs.iter().filter(|l| l.crashed).count(),
         off_road: logs.iter().filter(|l| l.off_road).count(),

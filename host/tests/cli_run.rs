@@ -418,29 +418,29 @@ fn replay_of_one_track_prints_its_steps_and_broken_rows_are_reported_or_refused(
 }
 
 #[test]
-fn eval_writes_the_table_in_the_papers_shape_with_csv_json_and_figure() {
+fn eval_writes_the_table_in_the_papers_shape_with_csv_json_and_figures() {
     let tmp = TempDir::new("eval");
     let out_dir = tmp.0.join("out");
-    let out = ctrail_into(
-        &[
-            "eval",
-            "--scenarios",
-            "highway,merge",
-            "--settings",
-            "seen,unseen",
-            "--methods",
-            "ctrail,without-dirichlet",
-            "--seeds",
-            "2",
-            "--episodes",
-            "1",
-            "--steps",
-            "2",
-            "--jobs",
-            "2",
-        ],
-        &out_dir,
-    );
+    let args = [
+        "eval",
+        "--scenarios",
+        "highway,merge",
+        "--settings",
+        "seen,unseen",
+        "--methods",
+        "ctrail,ucb1",
+        "--budgets",
+        "10",
+        "--seeds",
+        "2",
+        "--episodes",
+        "1",
+        "--steps",
+        "2",
+        "--jobs",
+        "2",
+    ];
+    let out = ctrail_into(&args, &out_dir);
     let (stdout, stderr) = text(&out);
     assert!(out.status.success(), "{stdout}\n{stderr}");
     // highway/seen, merge/seen, highway/unseen (merge has no unseen
@@ -456,22 +456,90 @@ fn eval_writes_the_table_in_the_papers_shape_with_csv_json_and_figure() {
     }
     assert!(!md.contains("merge/unseen"), "{md}");
     assert!(
-        md.contains("| environment | metric | C-TRAIL | w/o Dirichlet (UCB1 MCTS) |"),
+        md.contains("| environment | metric | C-TRAIL | UCB1 MCTS |"),
         "{md}"
     );
-    assert_eq!(
-        md.lines().filter(|l| l.contains("| SR (%) ↑ |")).count(),
-        4,
-        "{md}"
-    );
+    for row in ["| SR (%) ↑ |", "| SR_cl (%) ↑ |", "| crash (%) ↓ |"] {
+        assert_eq!(md.lines().filter(|l| l.contains(row)).count(), 4, "{md}");
+    }
     assert!(stdout.contains("# ctrail eval"), "{stdout}");
     let csv = std::fs::read_to_string(out_dir.join("eval.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 4 * 2 * 2, "{csv}");
+    let header = csv.lines().next().unwrap();
+    for column in [
+        "environment",
+        "method",
+        "budget",
+        "advice",
+        "seed",
+        "episodes",
+        "crash_rate",
+        "success_rate",
+        "return",
+        "progress",
+        "ade",
+        "fde",
+        "sr",
+    ] {
+        assert!(header.split(',').any(|c| c == column), "{column}: {header}");
+    }
     let json: Value =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("eval.json")).unwrap()).unwrap();
     assert_eq!(json["cells"].as_array().unwrap().len(), 8);
     assert_eq!(json["seeds"].as_array().unwrap().len(), 16);
+    for figure in ["eval.svg", "eval-budget.svg", "eval-trust.svg"] {
+        assert_svg(&out_dir.join(figure), "<svg");
+    }
     assert_svg(&out_dir.join("eval.svg"), "<rect");
+
+    // The same grid in three shards, merged: the same files, bit for bit.
+    let mut dirs = Vec::new();
+    for i in 0..3 {
+        let dir = tmp.0.join(format!("shard-{i}"));
+        let shard = format!("{i}/3");
+        let mut sharded = args.to_vec();
+        sharded.extend(["--shard", shard.as_str()]);
+        let part = ctrail_into(&sharded, &dir);
+        assert!(part.status.success(), "{:?}", text(&part));
+        assert!(!dir.join("eval.md").exists());
+        dirs.push(dir);
+    }
+    let merged_dir = tmp.0.join("merged");
+    let mut merge = ctrail();
+    merge
+        .args(["eval", "merge"])
+        .args(&dirs)
+        .arg("--out")
+        .arg(&merged_dir);
+    let merged = merge.output().unwrap();
+    assert!(merged.status.success(), "{:?}", text(&merged));
+    for name in [
+        "eval.md",
+        "eval.csv",
+        "eval.json",
+        "eval.svg",
+        "eval-budget.svg",
+        "eval-trust.svg",
+    ] {
+        assert_eq!(
+            std::fs::read(out_dir.join(name)).unwrap(),
+            std::fs::read(merged_dir.join(name)).unwrap(),
+            "{name}"
+        );
+    }
+    let mut partial = ctrail();
+    partial
+        .args(["eval", "merge"])
+        .args(&dirs[..2])
+        .arg("--out")
+        .arg(&merged_dir);
+    let partial = partial.output().unwrap();
+    assert!(!partial.status.success());
+    assert!(
+        text(&partial).1.contains("shard 2 is missing"),
+        "{:?}",
+        text(&partial)
+    );
 
     let bad = ctrail_into(&["eval", "--no-highd", "--llm", "ftp://x"], &out_dir);
     assert!(!bad.status.success());

@@ -5,9 +5,10 @@
 #![allow(clippy::unwrap_used, clippy::indexing_slicing, clippy::panic)]
 
 use ctrail_host::dataset::{self, DatasetKind, LoadPolicy, Recording, Track, TrackState};
-use ctrail_host::episode::EpisodeConfig;
+use ctrail_host::episode::{EgoDriver, EpisodeConfig};
 use ctrail_host::replay::{
-    HighwayFrame, ReplayConfig, ReplayError, ReplayLog, run_replay, segments,
+    HighwayFrame, ReplayConfig, ReplayError, ReplayLog, anchored_target_speeds, run_replay,
+    segments,
 };
 use ctrail_host::synthetic::{SyntheticConfig, SyntheticLlm};
 use std::path::Path;
@@ -104,14 +105,26 @@ fn a_highd_replay_plans_every_step_and_scores_against_the_log() {
     let r = sample(DatasetKind::HighD);
     for (ego, direction) in [(2u32, 2.0f32), (8, -1.0)] {
         let log = replay(&r, ego, 25, 8).unwrap();
-        assert_eq!(log.steps.len(), 8, "ego {ego}");
-        assert!(
-            !log.crashed && !log.off_road,
-            "ego {ego}: {:?}",
-            log.steps.last()
-        );
-        let ade = log.ade.unwrap();
-        let fde = log.fde.unwrap();
+        // Every step until the end, or until a logged car the ego closed
+        // in on: logged cars do not react (docs/replay.md). Track 2, free
+        // to keep its logged speed and more since its target speeds are
+        // anchored there, meets car 5 (23 m/s, one lane change) at step 7.
+        let path: Vec<_> = log
+            .steps
+            .iter()
+            .map(|s| (s.cycle.plan.action, s.crashed, s.collided_with))
+            .collect();
+        assert!(log.steps.len() >= 6, "ego {ego}: {path:?}");
+        assert!(!log.off_road, "ego {ego}: {path:?}");
+        if log.steps.len() < 8 {
+            let last = log.steps.last().unwrap();
+            assert!(
+                log.crashed && last.collided_with.is_some(),
+                "ego {ego}: {path:?}"
+            );
+        }
+        let ade = log.score.ade().unwrap();
+        let fde = log.score.fde().unwrap();
         assert!(ade.is_finite() && ade >= 0.0 && fde >= 0.0, "{ade} {fde}");
         let track = r.track(ego).unwrap();
         for (k, s) in log.steps.iter().enumerate() {
@@ -153,7 +166,7 @@ fn a_replay_is_deterministic_bit_for_bit() {
                 )
             })
             .collect();
-        (steps, log.ade.map(f32::to_bits))
+        (steps, log.score.ade().map(f64::to_bits))
     };
     assert_eq!(run(), run());
 }
@@ -187,7 +200,7 @@ fn a_logged_vehicle_driving_into_the_ego_is_a_collision_that_ends_the_replay() {
     }
     let log = replay(&r, 1, 25, 10).unwrap();
     assert!(log.crashed);
-    assert_eq!(log.success, Some(false));
+    assert!(!log.score.success);
     let last = log.steps.last().unwrap();
     assert!(last.crashed && last.reward == 0.0, "{last:?}");
     assert!(
@@ -286,11 +299,11 @@ fn a_dead_llm_degrades_every_replay_step_and_the_replay_still_scores() {
         assert_eq!(s.cycle.trust.c_t, 0.0);
         assert_eq!(s.cycle.faults.len(), 1);
     }
-    assert!(log.ade.is_some_and(f32::is_finite));
+    assert!(log.score.ade().is_some_and(f64::is_finite));
 }
 
 #[test]
-fn success_uses_the_configured_delta() {
+fn open_loop_hits_use_the_configured_delta() {
     let r = sample(DatasetKind::HighD);
     let with_delta = |delta: f32| {
         let mut episode = EpisodeConfig {
@@ -301,8 +314,61 @@ fn success_uses_the_configured_delta() {
         let mut llm = SyntheticLlm::new(SyntheticConfig::default());
         let log = run_replay(&r, &ReplayConfig::new(episode, 8, 25), &mut llm, |_| {}).unwrap();
         assert!(!log.crashed && !log.off_road);
-        log.success
+        (log.score.open_loop.hits, log.score.open_loop.cycles)
     };
-    assert_eq!(with_delta(1.0e6), Some(true));
-    assert_eq!(with_delta(0.0), Some(false));
+    assert_eq!(with_delta(1.0e6), (4, 4));
+    assert_eq!(with_delta(0.0), (0, 4));
+}
+
+#[test]
+fn the_replayed_ego_keeps_its_logged_speed_on_idle() {
+    // The grid around the logged speed, highway-env's 5 m/s apart.
+    let grid = anchored_target_speeds(35.0).unwrap();
+    assert_eq!(grid.as_slice(), &[25.0, 30.0, 35.0, 40.0, 45.0]);
+    assert_eq!(
+        anchored_target_speeds(7.0).unwrap().as_slice(),
+        &[2.0, 7.0, 12.0, 17.0]
+    );
+    assert_eq!(
+        anchored_target_speeds(3.0).unwrap().as_slice(),
+        &[3.0, 8.0, 13.0]
+    );
+    assert!(anchored_target_speeds(f32::NAN).is_err());
+    // Constant velocity (IDLE every step) on the sample's track 1: the ego
+    // stays at its logged start speed, not highway-env's nearest 20, 25 or
+    // 30 m/s.
+    let r = sample(DatasetKind::HighD);
+    let start = r.track(1).unwrap().at(25).unwrap().speed();
+    let episode = EpisodeConfig {
+        steps: 6,
+        driver: EgoDriver::ConstantVelocity,
+        ..EpisodeConfig::default()
+    };
+    let mut llm = SyntheticLlm::new(SyntheticConfig::default());
+    let log = run_replay(&r, &ReplayConfig::new(episode, 1, 25), &mut llm, |_| {}).unwrap();
+    assert!(log.steps.is_empty(), "a baseline keeps no planner steps");
+    assert_eq!(log.target_speeds.get(2).copied(), Some(start));
+    assert!(
+        (log.score.speed - f64::from(start)).abs() < 0.5,
+        "{} vs {start}",
+        log.score.speed
+    );
+    assert_eq!(log.score.open_loop.cycles, log.score.steps);
+}
+
+#[test]
+fn the_idm_driver_replays_as_a_baseline() {
+    let r = sample(DatasetKind::HighD);
+    let episode = EpisodeConfig {
+        steps: 6,
+        driver: EgoDriver::Idm,
+        ..EpisodeConfig::default()
+    };
+    let mut llm = SyntheticLlm::new(SyntheticConfig::default());
+    let log = run_replay(&r, &ReplayConfig::new(episode, 2, 25), &mut llm, |_| {}).unwrap();
+    let s = &log.score;
+    assert!(s.steps >= 1 && s.trust.is_empty());
+    assert_eq!(s.open_loop.cycles, s.steps);
+    assert!(s.progress > 10.0 * f64::from(s.steps), "{s:?}");
+    assert!(s.total_reward > 0.0, "{s:?}");
 }

@@ -1,27 +1,27 @@
-//! `ctrail eval`: the paper's results and ablation tables re-run
-//! ([`ctrail_host::eval`]): a progress bar while the grid runs, then the
-//! table on stdout, and `eval.md`, `eval.csv`, `eval.json` and `eval.svg`
-//! (SR per environment and method with its 95 % interval) in the output
-//! folder.
+//! `ctrail eval`: the evaluation grid of SPEC §9 ([`ctrail_host::eval`])
+//! with a progress bar while it runs, then the paper-shaped table on
+//! stdout and `eval.md`, `eval.csv`, `eval.json` and the figures in the
+//! output folder ([`super::eval_report`]). `--shard I/N` runs one of `N`
+//! parts and writes its `eval.json`; `ctrail eval merge DIR...` writes what
+//! one run would have.
 
-use super::figures;
+use super::eval_report;
 use super::replay::{DatasetArg, sample_folder};
 use super::run::{Backend, PlannerArgs, backend, planner_config};
-use super::{CliError, ScenarioArg, io_error, repository_file};
-use clap::{Args, ValueEnum};
+use super::{CliError, ScenarioArg, WorldModelArg, config, repository_file};
+use clap::{Args, Subcommand, ValueEnum};
 use ctrail_core::config::Profile;
 use ctrail_core::observation::Scenario;
-use ctrail_host::dataset::{self, DatasetKind, LoadPolicy};
-use ctrail_host::episode::EpisodeConfig;
+use ctrail_host::dataset::{self, DatasetKind, LoadPolicy, Recording};
+use ctrail_host::episode::{EpisodeConfig, WorldModelSource};
 use ctrail_host::eval::{
-    Environment, Evaluation, Grid, HighwayEnvRunner, Method, Setting, evaluate,
+    Advice, AdvisorKind, Environment, Evaluation, Grid, HighdSource, HighwayEnvRunner, Method,
+    Profiles, Setting, Shard, ShieldSetting, episodes_per_unit, evaluate, merge,
 };
 use ctrail_host::llm::LlmBackend;
-use ctrail_host::replay::Estimate;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::fmt::Write as _;
-use std::fs;
 use std::path::PathBuf;
+use std::time::Instant;
 
 /// A traffic setting as the command line names it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -35,11 +35,19 @@ pub enum SettingArg {
 /// A method as the command line names it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum MethodArg {
-    /// C-TRAIL with SPEC's defaults.
+    /// Constant velocity: IDLE every step.
+    ConstantVelocity,
+    /// IDM with MOBIL driving the ego (highD replay only).
+    Idm,
+    /// Plain UCB1 MCTS, no LLM.
+    Ucb1,
+    /// C-TRAIL, profile ctrail.
     Ctrail,
+    /// C-TRAIL, profile paper.
+    Paper,
     /// Trust fixed at 1.
     WithoutTrust,
-    /// UCB1 instead of the Dirichlet prior (plain MCTS).
+    /// UCB1 instead of the Dirichlet prior, the LLM still asked.
     WithoutDirichlet,
     /// Fresh trust only.
     WithoutAdaptiveUpdate,
@@ -48,7 +56,11 @@ pub enum MethodArg {
 impl From<MethodArg> for Method {
     fn from(m: MethodArg) -> Self {
         match m {
+            MethodArg::ConstantVelocity => Method::ConstantVelocity,
+            MethodArg::Idm => Method::Idm,
+            MethodArg::Ucb1 => Method::Ucb1,
             MethodArg::Ctrail => Method::CTrail,
+            MethodArg::Paper => Method::Paper,
             MethodArg::WithoutTrust => Method::WithoutTrust,
             MethodArg::WithoutDirichlet => Method::WithoutDirichlet,
             MethodArg::WithoutAdaptiveUpdate => Method::WithoutAdaptiveUpdate,
@@ -56,32 +68,131 @@ impl From<MethodArg> for Method {
     }
 }
 
-/// `ctrail eval` flags.
+/// The LLM's answers as the command line names them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum AdviceArg {
+    /// Correct relations and the advisor's action.
+    Truthful,
+    /// Truthful, 40 % of relations wrong from step 4.
+    Injected,
+    /// No answer parses.
+    Garbage,
+    /// The --llm back-end as configured (synthetic: its default error rates).
+    Llm,
+}
+
+impl From<AdviceArg> for Advice {
+    fn from(a: AdviceArg) -> Self {
+        match a {
+            AdviceArg::Truthful => Advice::Truthful,
+            AdviceArg::Injected => Advice::Injected,
+            AdviceArg::Garbage => Advice::Garbage,
+            AdviceArg::Llm => Advice::Llm,
+        }
+    }
+}
+
+/// The synthetic LLM's advisor as the command line names it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum AdvisorArg {
+    /// highway-env's human-like driver with a lookahead.
+    Human,
+    /// A UCB1 search over the observed scene (about 40 ms a cycle).
+    Expert,
+}
+
+/// The shield axis as the command line names it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ShieldArg {
+    /// As each method's profile says.
+    Profile,
+    /// On for every planner.
+    On,
+    /// Off for every planner.
+    Off,
+    /// Both on and off.
+    Both,
+}
+
+/// A named grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum GridArg {
+    /// A couple of minutes here: four scenarios and highD, every method,
+    /// K = 50, truthful advice, 3 seeds × 2 episodes.
+    Default,
+    /// docs/eval.md's tables: four scenarios and highD, every method, K in
+    /// {10, 25, 50, 100}, truthful, injected and garbage advice, both
+    /// advisors, 10 seeds × 10 episodes.
+    Full,
+    /// Issue 11's goals G1–G4: highway (seen), UCB1, C-TRAIL in both
+    /// profiles and without trust, K in {10, 25, 50}, the three advice
+    /// kinds, both advisors, 10 seeds × 10 episodes.
+    Goals,
+}
+
+/// `ctrail eval` flags. Axis flags take comma-separated lists; the first
+/// value of each is the headline slice of the paper-shaped table.
 #[derive(Args, Debug, Clone)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct EvalArgs {
-    /// Scenarios of the compact simulator [default: all four].
+    /// Merge shards instead of running a grid.
+    #[command(subcommand)]
+    pub command: Option<EvalCommand>,
+    /// A named grid; the flags below change its axes [default: default].
+    #[arg(long, value_enum)]
+    pub grid: Option<GridArg>,
+    /// Scenarios of the compact simulator.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub scenarios: Vec<ScenarioArg>,
-    /// Traffic settings [default: seen,unseen].
+    /// Traffic settings (only the highway has an unseen one).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub settings: Vec<SettingArg>,
-    /// Methods [default: all four].
+    /// Methods.
     #[arg(long, value_enum, value_delimiter = ',')]
     pub methods: Vec<MethodArg>,
-    /// Seeds (the paper: 5) [default: 5].
-    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=30))]
-    pub seeds: u32,
-    /// Episodes per seed, environment and method [default: 4].
-    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=10_000))]
-    pub episodes: u32,
-    /// Policy steps per episode (1 s each) [default: 10].
+    /// Simulations per cycle K, e.g. 10,25,50.
+    #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub budgets: Vec<u32>,
+    /// The LLM's answers, e.g. truthful,injected,garbage.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub advice: Vec<AdviceArg>,
+    /// Who picks the synthetic LLM's advised action: human, expert or both
+    /// (human,expert).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub advisor: Vec<AdvisorArg>,
+    /// What the search simulates: observation (a world rebuilt from what
+    /// the car sees) or simulator (an exact copy: the oracle setting).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub world_model: Vec<WorldModelArg>,
+    /// The safety shield: profile, on, off or both.
+    #[arg(long, value_enum)]
+    pub shield: Option<ShieldArg>,
+    /// Shares of aggressive NPCs (the paper's robustness test: 0.3), e.g.
+    /// 0,0.3; 0 is highway-env's own traffic.
+    #[arg(long, value_name = "SHARE", value_delimiter = ',')]
+    pub aggressive: Vec<f32>,
+    /// The first seed; seeds run from it.
+    #[arg(long)]
+    pub first_seed: Option<u32>,
+    /// Seeds per cell.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub seeds: Option<u32>,
+    /// Episodes per seed and cell.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub episodes: Option<u32>,
+    /// Cap every episode at this many policy steps [default: highway-env's
+    /// lengths; highD segments 10].
     #[arg(long)]
     pub steps: Option<u32>,
+    /// Run the I-th of N disjoint parts of the grid (0 <= I < N) and write
+    /// only its eval.json; `ctrail eval merge` combines the parts.
+    #[arg(long, value_name = "I/N", value_parser = Shard::parse)]
+    pub shard: Option<Shard>,
     /// Folder of a highD recording to replay [default: the sample
     /// recording, fixtures/datasets/highd].
     #[arg(long)]
     pub highd: Option<PathBuf>,
-    /// The highD recording's id [default: 1].
+    /// The highD recording's id.
     #[arg(long, default_value_t = 1)]
     pub highd_recording: u32,
     /// Leave highD replay out.
@@ -91,7 +202,7 @@ pub struct EvalArgs {
     /// adapters/highway_env/drive.py (needs `pip install highway-env==1.12.2`).
     #[arg(long)]
     pub highway_env: bool,
-    /// The Python interpreter for --highway-env [default: python3].
+    /// The Python interpreter for --highway-env.
     #[arg(long, default_value = "python3")]
     pub python: PathBuf,
     /// Worker threads [default: the machine's cores].
@@ -105,143 +216,200 @@ pub struct EvalArgs {
     pub planner: PlannerArgs,
 }
 
-fn scenarios(args: &EvalArgs) -> Vec<Scenario> {
-    if args.scenarios.is_empty() {
-        Scenario::ALL.to_vec()
-    } else {
-        args.scenarios.iter().map(|&s| s.into()).collect()
+/// `ctrail eval`'s subcommands.
+#[derive(Subcommand, Debug, Clone)]
+pub enum EvalCommand {
+    /// Combine the eval.json of shards (--shard I/N runs) into the files one
+    /// run of the whole grid writes, bit for bit.
+    Merge {
+        /// The shards' output folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output folder [default: out/eval].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+/// The named grid's axes before the flags.
+fn preset(name: GridArg) -> Grid {
+    let all_seen: Vec<Environment> = Scenario::ALL
+        .into_iter()
+        .map(|s| Environment::Simulated(s, Setting::Seen))
+        .collect();
+    let defaults = Grid::default();
+    match name {
+        GridArg::Default => defaults,
+        GridArg::Full => Grid {
+            environments: all_seen
+                .into_iter()
+                .chain(std::iter::once(Environment::HighD))
+                .collect(),
+            budgets: vec![50, 10, 25, 100],
+            advice: vec![Advice::Truthful, Advice::Injected, Advice::Garbage],
+            advisors: vec![AdvisorKind::Human, AdvisorKind::Expert],
+            seeds: 10,
+            episodes: 10,
+            ..defaults
+        },
+        GridArg::Goals => Grid {
+            environments: vec![Environment::Simulated(Scenario::Highway, Setting::Seen)],
+            methods: vec![
+                Method::Ucb1,
+                Method::CTrail,
+                Method::Paper,
+                Method::WithoutTrust,
+            ],
+            budgets: vec![50, 10, 25],
+            advice: vec![Advice::Truthful, Advice::Injected, Advice::Garbage],
+            advisors: vec![AdvisorKind::Human, AdvisorKind::Expert],
+            seeds: 10,
+            episodes: 10,
+            highd: None,
+            ..defaults
+        },
     }
 }
 
-fn settings(args: &EvalArgs) -> Vec<Setting> {
-    if args.settings.is_empty() {
-        return Setting::ALL.to_vec();
-    }
-    args.settings
-        .iter()
-        .map(|s| match s {
-            SettingArg::Seen => Setting::Seen,
-            SettingArg::Unseen => Setting::Unseen,
-        })
-        .collect()
-}
-
-/// The cell's figure: `mean ± half-width`.
-fn cell_text(e: Option<Estimate>, scale: f32, digits: usize) -> String {
-    e.map_or("n/a".to_owned(), |e| {
-        format!(
-            "{:.digits$} ± {:.digits$}",
-            e.mean * scale,
-            e.half_width * scale
-        )
-    })
-}
-
-/// The table in the paper's shape: a block of ADE, FDE and SR rows per
-/// environment, a column per method, the best figure of a row in bold.
-fn markdown(eval: &Evaluation, highd_label: &str) -> String {
-    let g = &eval.grid;
-    let mut md = String::new();
-    let _ = writeln!(
-        md,
-        "# ctrail eval\n\n{} seeds × {} episodes per environment and method, {} steps each, K = {}, M = {}, LLM {}. Mean ± half-width of the 95 % Student-t interval over seeds (SPEC §9). Reference: the simulator's IDM/MOBIL driver; for highD the logged human driver. Success needs no collision, no leaving the road and FDE ≤ 2 m (SPEC §9). Only the highway has an unseen setting: merge, roundabout and intersection are highway-env's fixed scenes.\n",
-        g.seeds,
-        g.episodes,
-        g.base.steps,
-        g.base.core.search.simulations,
-        g.base.samples,
-        eval.backend
-    );
-    let _ = write!(md, "| environment | metric |");
-    for m in &g.methods {
-        let _ = write!(md, " {} |", m.title());
-    }
-    md.push('\n');
-    md.push_str("|---|---|");
-    for _ in &g.methods {
-        md.push_str("---|");
-    }
-    md.push('\n');
-    type Metric = (
-        &'static str,
-        fn(&ctrail_host::eval::CellSummary) -> Option<Estimate>,
-        f32,
-        usize,
-        bool,
-    );
-    let metrics: [Metric; 3] = [
-        ("ADE (m) ↓", |c| c.ade, 1.0, 2, false),
-        ("FDE (m) ↓", |c| c.fde, 1.0, 2, false),
-        ("SR (%) ↑", |c| c.sr, 100.0, 1, true),
-    ];
-    for &env in &g.environments {
-        let label = match env {
-            Environment::HighD => highd_label.to_owned(),
-            other => other.name(),
+/// The grid the flags describe (the recording is loaded by the caller).
+fn grid_of(args: &EvalArgs) -> Result<Grid, CliError> {
+    let file = args.planner.file_config()?;
+    let mut grid = preset(args.grid.unwrap_or(GridArg::Default));
+    let base: EpisodeConfig = planner_config(&args.planner, &file);
+    // Each profile's defaults with the file's keys laid over them.
+    let core_of = |profile: Profile| -> Result<ctrail_core::Config, CliError> {
+        let file = match &args.planner.config {
+            Some(path) => config::load(path, Some(profile))?,
+            None => config::FileConfig::for_profile(profile),
         };
-        for (k, (name, get, scale, digits, higher)) in metrics.iter().enumerate() {
-            let values: Vec<Option<f32>> = g
-                .methods
+        Ok(planner_config(&args.planner, &file).core)
+    };
+    grid.profiles = Profiles {
+        ctrail: core_of(Profile::Ctrail)?,
+        paper: core_of(Profile::Paper)?,
+        ablations: base.core.profile,
+    };
+    grid.base = base;
+    if let Some(steps) = args.steps.or(file.episode.steps) {
+        grid.steps = Some(steps);
+    }
+    if !args.scenarios.is_empty() || !args.settings.is_empty() {
+        let scenarios: Vec<Scenario> = if args.scenarios.is_empty() {
+            Scenario::ALL.to_vec()
+        } else {
+            args.scenarios.iter().map(|&s| s.into()).collect()
+        };
+        let settings: Vec<Setting> = if args.settings.is_empty() {
+            vec![Setting::Seen]
+        } else {
+            args.settings
                 .iter()
-                .map(|&m| eval.cell(env, m).and_then(get).map(|e| e.mean))
-                .collect();
-            let best = values
-                .iter()
-                .flatten()
-                .copied()
-                .reduce(|a, b| if (b > a) == *higher { b } else { a });
-            let _ = write!(
-                md,
-                "| {} | {name} |",
-                if k == 0 { label.as_str() } else { "" }
-            );
-            for (&m, v) in g.methods.iter().zip(&values) {
-                let text = cell_text(eval.cell(env, m).and_then(get), *scale, *digits);
-                let all_equal = values.iter().all(|x| x == v);
-                if v.is_some() && *v == best && !all_equal {
-                    let _ = write!(md, " **{text}** |");
-                } else {
-                    let _ = write!(md, " {text} |");
-                }
-            }
-            md.push('\n');
+                .map(|s| match s {
+                    SettingArg::Seen => Setting::Seen,
+                    SettingArg::Unseen => Setting::Unseen,
+                })
+                .collect()
+        };
+        let had_highd = grid.environments.contains(&Environment::HighD);
+        grid.environments = settings
+            .iter()
+            .flat_map(|&setting| {
+                scenarios
+                    .iter()
+                    .filter(move |&&s| setting.applies_to(s))
+                    .map(move |&s| Environment::Simulated(s, setting))
+            })
+            .collect();
+        if had_highd {
+            grid.environments.push(Environment::HighD);
         }
     }
-    md.push_str("\nCrashes (episodes ending in a collision of the ego), of all episodes:\n\n");
-    for &env in &g.environments {
-        let _ = write!(md, "- {}:", env.name());
-        for &m in &g.methods {
-            if let Some(c) = eval.cell(env, m) {
-                let _ = write!(md, " {} {}/{};", m.title(), c.crashes, c.episodes);
-            }
-        }
-        md.push('\n');
+    if args.highway_env {
+        let simulated: Vec<Environment> = grid
+            .environments
+            .iter()
+            .filter_map(|e| match *e {
+                Environment::Simulated(s, setting) => Some(Environment::HighwayEnv(s, setting)),
+                _ => None,
+            })
+            .collect();
+        let at = grid
+            .environments
+            .iter()
+            .position(|e| *e == Environment::HighD)
+            .unwrap_or(grid.environments.len());
+        grid.environments.splice(at..at, simulated);
     }
-    md
-}
-
-fn csv(eval: &Evaluation) -> String {
-    let mut out = String::from(
-        "environment,method,seed,episodes,ade_m,fde_m,sr,crashes,degraded_steps,steps\n",
-    );
-    let num = |v: Option<f32>| v.map_or(String::new(), |v| format!("{v}"));
-    for s in &eval.seeds {
-        let _ = writeln!(
-            out,
-            "{},{},{},{},{},{},{},{},{},{}",
-            s.environment.name(),
-            s.method.name(),
-            s.seed,
-            s.episodes.len(),
-            num(s.ade()),
-            num(s.fde()),
-            num(s.sr()),
-            s.episodes.iter().filter(|e| e.crashed).count(),
-            s.episodes.iter().map(|e| e.degraded).sum::<usize>(),
-            s.episodes.iter().map(|e| e.steps).sum::<usize>(),
-        );
+    if args.no_highd {
+        grid.environments.retain(|e| *e != Environment::HighD);
     }
-    out
+    if args.highd.is_some() && !grid.environments.contains(&Environment::HighD) {
+        grid.environments.push(Environment::HighD);
+    }
+    grid.highd = grid
+        .environments
+        .contains(&Environment::HighD)
+        .then(|| HighdSource {
+            dir: args.highd.clone(),
+            recording: args.highd_recording,
+        });
+    if !args.methods.is_empty() {
+        grid.methods = args.methods.iter().map(|&m| m.into()).collect();
+    }
+    if !args.budgets.is_empty() {
+        grid.budgets.clone_from(&args.budgets);
+    }
+    if !args.advice.is_empty() {
+        grid.advice = args.advice.iter().map(|&a| a.into()).collect();
+    }
+    if !args.advisor.is_empty() {
+        grid.advisors = args
+            .advisor
+            .iter()
+            .map(|a| match a {
+                AdvisorArg::Human => AdvisorKind::Human,
+                AdvisorArg::Expert => AdvisorKind::Expert,
+            })
+            .collect();
+    }
+    if !args.world_model.is_empty() {
+        grid.world_models = args
+            .world_model
+            .iter()
+            .map(|&w| WorldModelSource::from(w))
+            .collect();
+    }
+    if let Some(shield) = args.shield {
+        grid.shields = match shield {
+            ShieldArg::Profile => vec![ShieldSetting::Profile],
+            ShieldArg::On => vec![ShieldSetting::On],
+            ShieldArg::Off => vec![ShieldSetting::Off],
+            ShieldArg::Both => vec![ShieldSetting::On, ShieldSetting::Off],
+        };
+    }
+    if !args.aggressive.is_empty() {
+        grid.aggressive = args
+            .aggressive
+            .iter()
+            .map(|&share| match share {
+                s if !(0.0..=1.0).contains(&s) => Err(CliError(format!(
+                    "the aggressive share must lie in [0, 1], not {s}"
+                ))),
+                0.0 => Ok(None),
+                s => Ok(Some(s)),
+            })
+            .collect::<Result<_, _>>()?;
+    }
+    if let Some(first) = args.first_seed {
+        grid.first_seed = first;
+    }
+    if let Some(seeds) = args.seeds {
+        grid.seeds = seeds;
+    }
+    if let Some(episodes) = args.episodes {
+        grid.episodes = episodes;
+    }
+    Ok(grid)
 }
 
 /// The planner flags `ctrail bridge` gets for a highway-env episode: the
@@ -276,88 +444,54 @@ fn bridge_flags(p: &PlannerArgs) -> Vec<String> {
     flags
 }
 
+/// The highD recording of the grid, when it has highD.
+fn recording(grid: &Grid) -> Result<Option<Recording>, CliError> {
+    let Some(source) = &grid.highd else {
+        return Ok(None);
+    };
+    let dir = source
+        .dir
+        .clone()
+        .unwrap_or_else(|| sample_folder(DatasetArg::Highd.into()));
+    dataset::load(
+        DatasetKind::HighD,
+        &dir,
+        source.recording,
+        LoadPolicy::SkipBrokenRows,
+    )
+    .map(Some)
+    .map_err(|e| CliError(e.to_string()))
+}
+
 /// Runs `ctrail eval`.
 ///
 /// # Errors
 /// When the configuration is wrong, the highD recording cannot be loaded,
 /// an episode cannot run, or the output cannot be written.
 pub fn run(args: &EvalArgs) -> Result<(), CliError> {
+    if let Some(EvalCommand::Merge { dirs, out }) = &args.command {
+        return run_merge(dirs, out.clone());
+    }
     let file = args.planner.file_config()?;
-    let mut base = planner_config(&args.planner, &file);
-    base.steps = args.steps.or(file.episode.steps).unwrap_or(base.steps);
-    let mut environments: Vec<Environment> = Vec::new();
-    for setting in settings(args) {
-        for scenario in scenarios(args) {
-            if setting.applies_to(scenario) {
-                environments.push(Environment::Simulated(scenario, setting));
-            }
-        }
-    }
-    if args.highway_env {
-        for setting in settings(args) {
-            for scenario in scenarios(args) {
-                if setting.applies_to(scenario) {
-                    environments.push(Environment::HighwayEnv(scenario, setting));
-                }
-            }
-        }
-    }
-    let highd_dir = (!args.no_highd).then(|| {
-        args.highd
-            .clone()
-            .unwrap_or_else(|| sample_folder(DatasetArg::Highd.into()))
-    });
-    let recording = match &highd_dir {
-        Some(dir) => {
-            let r = dataset::load(
-                DatasetKind::HighD,
-                dir,
-                args.highd_recording,
-                LoadPolicy::SkipBrokenRows,
-            )
-            .map_err(|e| CliError(e.to_string()))?;
-            environments.push(Environment::HighD);
-            Some(r)
-        }
-        None => None,
-    };
-    let highd_label = if args.highd.is_some() {
-        format!("highd (recording {})", args.highd_recording)
-    } else {
-        "highd (synthetic sample)".to_owned()
-    };
-    let methods: Vec<Method> = if args.methods.is_empty() {
-        Method::ALL.to_vec()
-    } else {
-        args.methods.iter().map(|&m| m.into()).collect()
-    };
+    let mut grid = grid_of(args)?;
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/eval"));
-    let highway_env = if args.highway_env {
-        Some(HighwayEnvRunner {
+    if args.highway_env {
+        grid.highway_env = Some(HighwayEnvRunner {
             python: args.python.clone(),
             script: repository_file("adapters/highway_env/drive.py"),
             ctrail: std::env::current_exe()
                 .map_err(|e| CliError(format!("the ctrail binary's path: {e}")))?,
             bridge_flags: bridge_flags(&args.planner),
             work: out.join("highway-env"),
-        })
-    } else {
-        None
-    };
-    let grid = Grid {
-        environments,
-        methods,
-        seeds: args.seeds,
-        episodes: args.episodes,
-        base,
-        highway_env,
-    };
+        });
+    }
+    let recording = recording(&grid)?;
 
-    // One back-end per episode, seeded by it (the synthetic LLM; an HTTP
-    // one ignores the seed), made as `ctrail run` makes its own.
+    // The --llm back-end per episode, seeded by it (the synthetic LLM; an
+    // HTTP one ignores the seed), made as `ctrail run` makes its own.
     let make = |seed: u64| -> Result<Box<dyn LlmBackend>, String> {
         let episode = EpisodeConfig {
             seed,
@@ -371,61 +505,74 @@ pub fn run(args: &EvalArgs) -> Result<(), CliError> {
     let workers = args.jobs.unwrap_or_else(|| {
         std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
     });
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("out/eval"));
-    fs::create_dir_all(&out).map_err(|e| io_error(&out, &e))?;
-
-    let cells = grid.cells().len();
+    let units: Vec<_> = grid
+        .units()
+        .into_iter()
+        .enumerate()
+        .filter(|(k, _)| args.shard.is_none_or(|s| s.has(*k)))
+        .map(|(_, u)| u)
+        .collect();
+    let episodes: u64 = units
+        .iter()
+        .map(|(cell, _)| episodes_per_unit(&grid, recording.as_ref(), cell))
+        .sum();
     println!(
-        "ctrail eval: {} environments × {} methods × {} seeds × {} episodes ({} cells), LLM {backend_name}, {workers} workers",
-        grid.environments.len(),
-        grid.methods.len(),
+        "ctrail eval: {} cells × {} seeds ({} units{}), {episodes} episodes, LLM {backend_name}, {workers} workers",
+        grid.cells().len(),
         grid.seeds,
-        grid.episodes,
-        cells
+        units.len(),
+        args.shard.map_or(String::new(), |s| format!(
+            ", shard {}/{}",
+            s.index, s.count
+        )),
     );
-    let bar = ProgressBar::new(cells as u64);
+    let bar = ProgressBar::new(episodes);
     bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} cell {pos}/{len} {bar:32} {elapsed} eta {eta} {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template("{spinner} episode {pos}/{len} {bar:32} {elapsed} eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    let started = Instant::now();
     let eval = evaluate(
         &grid,
         recording.as_ref(),
-        &backend_name,
         &make,
+        &backend_name,
         workers,
-        &|r| {
-            bar.set_message(format!(
-                "{} {} seed {}",
-                r.environment.name(),
-                r.method.name(),
-                r.seed
-            ));
-            bar.inc(1);
-        },
+        args.shard,
+        &|| bar.inc(1),
     );
     bar.finish_and_clear();
     let eval = eval.map_err(|e| CliError(e.to_string()))?;
-    let md = markdown(&eval, &highd_label);
-    print!("{md}");
-    let write = |name: &str, text: &str| -> Result<(), CliError> {
-        let path = out.join(name);
-        fs::write(&path, text).map_err(|e| io_error(&path, &e))
-    };
-    write("eval.md", &md)?;
-    write("eval.csv", &csv(&eval))?;
-    let json =
-        serde_json::to_string_pretty(&eval).map_err(|e| CliError(format!("eval.json: {e}")))?;
-    write("eval.json", &json)?;
-    write("eval.svg", &figures::eval_sr(&eval))?;
     println!(
-        "wrote    {}/{{eval.md, eval.csv, eval.json, eval.svg}}",
-        out.display()
+        "ran {} episodes in {:.1} s",
+        episodes,
+        started.elapsed().as_secs_f64()
     );
+    finish(&eval, &out)
+}
+
+/// Prints the table (a whole grid) and writes the files.
+fn finish(eval: &Evaluation, out: &std::path::Path) -> Result<(), CliError> {
+    if eval.shard.is_none() {
+        print!("{}", eval_report::markdown(eval));
+    }
+    let names = eval_report::write_all(eval, out)?;
+    println!("wrote    {}/{{{}}}", out.display(), names.join(", "));
+    if let Some(s) = eval.shard {
+        println!(
+            "shard {}/{}: combine the {} folders with `ctrail eval merge DIR...`",
+            s.index, s.count, s.count
+        );
+    }
     Ok(())
+}
+
+/// Runs `ctrail eval merge`.
+fn run_merge(dirs: &[PathBuf], out: Option<PathBuf>) -> Result<(), CliError> {
+    let parts = dirs
+        .iter()
+        .map(|d| eval_report::read_part(d))
+        .collect::<Result<Vec<_>, _>>()?;
+    let eval = merge(parts).map_err(|e| CliError(format!("merge: {e}")))?;
+    finish(&eval, &out.unwrap_or_else(|| PathBuf::from("out/eval")))
 }

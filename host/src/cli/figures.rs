@@ -16,7 +16,6 @@ use ctrail_core::sim::kinematics::{Driver, LENGTH, OBSTACLE_SIZE, WIDTH};
 use ctrail_core::sim::{RoadNetwork, World};
 use ctrail_host::dataset::{Layout, Recording};
 use ctrail_host::episode::EpisodeLog;
-use ctrail_host::eval::{Evaluation, Method};
 use ctrail_host::replay::{ReplayLog, frames_per_step};
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -442,7 +441,8 @@ fn to_px(frame: &Frame, points: &[(f64, f64)]) -> Vec<(f64, f64)> {
     points.iter().map(|&(x, y)| frame.px(x, y)).collect()
 }
 
-fn title(svg: &mut Svg, at: (f64, f64), main: &str, sub: &str) {
+/// A figure's title at `at` and a subtitle under it.
+pub fn title(svg: &mut Svg, at: (f64, f64), main: &str, sub: &str) {
     svg.text(
         at,
         16.0,
@@ -462,7 +462,7 @@ fn title(svg: &mut Svg, at: (f64, f64), main: &str, sub: &str) {
 }
 
 /// Closes a figure of `width` whose plot is `frame` with the legend below it.
-fn finish_with_legend(
+pub fn finish_with_legend(
     mut svg: Svg,
     frame: &Frame,
     width: f64,
@@ -530,12 +530,8 @@ pub fn trajectory(log: &EpisodeLog, road: &RoadNetwork, snapshots: &[Snapshot]) 
     let mut svg = Svg::new(width, height);
 
     let c = &log.config;
-    let metric = |v: Option<f32>| v.map_or("n/a".to_owned(), |v| format!("{v:.2} m"));
-    let success = match log.success {
-        Some(true) => "yes",
-        Some(false) => "no",
-        None => "n/a",
-    };
+    let metric = |v: Option<f64>| v.map_or("n/a".to_owned(), |v| format!("{v:.2} m"));
+    let success = if log.score.success { "yes" } else { "no" };
     title(
         &mut svg,
         (70.0, 24.0),
@@ -547,9 +543,9 @@ pub fn trajectory(log: &EpisodeLog, road: &RoadNetwork, snapshots: &[Snapshot]) 
             log.backend
         ),
         &format!(
-            "ADE {} · FDE {} · success {success} · {} of {} steps degraded · {}",
-            metric(log.ade),
-            metric(log.fde),
+            "ADE {} · FDE {} (open loop, H = 5) · success {success} · {} of {} steps degraded · {}",
+            metric(log.score.ade()),
+            metric(log.score.fde()),
             log.degraded_steps(),
             log.steps.len(),
             stretch_note(&frame)
@@ -991,8 +987,10 @@ pub fn scene(
 
 /// `segment-<ego>.svg` of `ctrail replay`: the carriageway's lane markings,
 /// the logged paths of the vehicles the ego met (grey), the ego's logged
-/// path (dashed) and the path C-TRAIL drove (a dot per step, a cross
-/// where it collided), in the dataset's metres.
+/// path (dashed) and the path C-TRAIL drove, each with a dot per step;
+/// a thin line joins where the two were at the same time (its length is
+/// that step's displacement), every other step is numbered, and a cross
+/// marks a collision. Dataset metres.
 #[must_use]
 pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
     let Some(track) = recording.track(log.config.ego) else {
@@ -1062,14 +1060,24 @@ pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
             log.recording, c.ego, c.start_frame, log.backend
         ),
         &format!(
-            "{} steps · ADE {} · FDE {} · {} · {}",
+            "{} steps · open loop ADE {} · FDE {} · {} · target speeds {} m/s · {}",
             log.steps.len(),
-            log.ade.map_or("n/a".to_owned(), |v| format!("{v:.2} m")),
-            log.fde.map_or("n/a".to_owned(), |v| format!("{v:.2} m")),
-            match log.success {
-                Some(true) => "success",
-                _ => "no success",
+            log.score
+                .ade()
+                .map_or("n/a".to_owned(), |v| format!("{v:.2} m")),
+            log.score
+                .fde()
+                .map_or("n/a".to_owned(), |v| format!("{v:.2} m")),
+            if log.score.success {
+                "success"
+            } else {
+                "no success"
             },
+            log.target_speeds
+                .iter()
+                .map(|v| format!("{v:.1}"))
+                .collect::<Vec<_>>()
+                .join(", "),
             stretch_note(&frame)
         ),
     );
@@ -1089,14 +1097,31 @@ pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
             r##"stroke="#bbbbbb" stroke-width="2""##,
         );
     }
+    let logged_px = to_px(&frame, &logged);
+    let driven_px = to_px(&frame, &driven);
+    // Where the two were at the same time.
+    for (a, b) in driven_px.iter().zip(&logged_px).skip(1) {
+        svg.line(*a, *b, r##"stroke="#555555" stroke-width="0.8""##);
+    }
     svg.polyline(
-        &to_px(&frame, &logged),
+        &logged_px,
         &format!(r#"stroke="{OTHER}" stroke-width="2.5" stroke-dasharray="7 5""#),
     );
-    let driven_px = to_px(&frame, &driven);
+    for p in &logged_px {
+        svg.circle(*p, 3.0, &format!(r#"fill="{OTHER}""#));
+    }
     svg.polyline(&driven_px, &format!(r#"stroke="{EGO}" stroke-width="2.5""#));
     for p in &driven_px {
         svg.circle(*p, 3.0, &format!(r#"fill="{EGO}""#));
+    }
+    for (k, p) in logged_px.iter().enumerate().step_by(2) {
+        svg.text(
+            (p.0, p.1 - 7.0),
+            10.0,
+            "middle",
+            &format!("{k} s"),
+            r##"fill="#333333""##,
+        );
     }
     for (s, p) in log.steps.iter().zip(driven_px.iter().skip(1)) {
         if s.crashed {
@@ -1117,7 +1142,11 @@ pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
             Swatch::Line(format!(
                 r#"stroke="{OTHER}" stroke-width="2.5" stroke-dasharray="7 5""#
             )),
-            "logged (the human driver)".to_owned(),
+            "logged (the human driver, a dot per step, seconds from the start)".to_owned(),
+        ),
+        (
+            Swatch::Line(r##"stroke="#555555" stroke-width="0.8""##.to_owned()),
+            "the two at the same time".to_owned(),
         ),
         (
             Swatch::Line(r##"stroke="#bbbbbb" stroke-width="2""##.to_owned()),
@@ -1128,91 +1157,5 @@ pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
             "lane markings".to_owned(),
         ),
     ];
-    finish_with_legend(svg, &frame, width, &entries)
-}
-
-/// Colours of the methods' bars, in [`Method::ALL`] order.
-const METHOD_COLOURS: [&str; 4] = ["#d62728", "#1f77b4", "#7f7f7f", "#2ca02c"];
-
-/// `eval.svg` of `ctrail eval`: SR per environment, a bar per method with
-/// the 95 % interval over seeds as a whisker.
-#[must_use]
-pub fn eval_sr(eval: &Evaluation) -> String {
-    let g = &eval.grid;
-    let envs = g.environments.len().max(1) as f64;
-    let (width, height) = (960.0, 420.0);
-    let frame = Frame {
-        left: 70.0,
-        top: 62.0,
-        width: width - 100.0,
-        height: 240.0,
-        x: (0.0, envs),
-        y: (0.0, 100.0),
-        y_down: false,
-        integer_x: true,
-    };
-    let mut svg = Svg::new(width, height);
-    title(
-        &mut svg,
-        (70.0, 24.0),
-        &format!("Success rate per environment, LLM {}", eval.backend),
-        &format!(
-            "{} seeds × {} episodes, {} steps, K = {}; bars: mean over seeds, whiskers: 95 % interval",
-            g.seeds, g.episodes, g.base.steps, g.base.core.search.simulations
-        ),
-    );
-    frame.grid(&mut svg);
-    let n = g.methods.len().max(1) as f64;
-    let slot = 0.8 / n;
-    for (e, env) in g.environments.iter().enumerate() {
-        for (k, method) in g.methods.iter().enumerate() {
-            let Some(sr) = eval.cell(*env, *method).and_then(|c| c.sr) else {
-                continue;
-            };
-            let colour = Method::ALL
-                .iter()
-                .position(|m| m == method)
-                .and_then(|i| METHOD_COLOURS.get(i))
-                .copied()
-                .unwrap_or("#333333");
-            let x0 = e as f64 + 0.1 + k as f64 * slot;
-            let (u0, v0) = frame.px(x0, f64::from(sr.mean) * 100.0);
-            let (u1, base) = frame.px(x0 + slot * 0.9, 0.0);
-            svg.rect(u0, v0, u1 - u0, base - v0, &format!(r#"fill="{colour}""#));
-            let mid = (u0 + u1) / 2.0;
-            let (_, lo) = frame.px(0.0, f64::from(sr.mean - sr.half_width).max(0.0) * 100.0);
-            let (_, hi) = frame.px(0.0, f64::from(sr.mean + sr.half_width).min(1.0) * 100.0);
-            let whisker = r##"stroke="#111111" stroke-width="1.2""##;
-            svg.line((mid, lo), (mid, hi), whisker);
-            svg.line((mid - 3.0, lo), (mid + 3.0, lo), whisker);
-            svg.line((mid - 3.0, hi), (mid + 3.0, hi), whisker);
-        }
-        let (u, _) = frame.px(e as f64 + 0.5, 0.0);
-        svg.text(
-            (u, frame.top + frame.height + 17.0),
-            11.0,
-            "middle",
-            &env.name(),
-            r##"fill="#333333""##,
-        );
-    }
-    // The environments are named under their groups.
-    frame.y_axis(&mut svg, "SR (%)");
-    let entries: Vec<(Swatch, String)> = g
-        .methods
-        .iter()
-        .map(|m| {
-            let colour = Method::ALL
-                .iter()
-                .position(|x| x == m)
-                .and_then(|i| METHOD_COLOURS.get(i))
-                .copied()
-                .unwrap_or("#333333");
-            (
-                Swatch::Box(format!(r#"fill="{colour}""#)),
-                m.title().to_owned(),
-            )
-        })
-        .collect();
     finish_with_legend(svg, &frame, width, &entries)
 }

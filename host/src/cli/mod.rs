@@ -9,6 +9,8 @@
 pub mod bridge;
 pub mod config;
 pub mod eval;
+pub mod eval_figures;
+pub mod eval_report;
 pub mod figures;
 pub mod replay;
 pub mod run;

@@ -9,8 +9,9 @@ use super::run::{PlannerArgs, backend, planner_config};
 use super::{CliError, io_error, repository_file};
 use clap::{Args, ValueEnum};
 use ctrail_host::dataset::{self, DatasetKind, LoadPolicy, Recording, RowError};
+use ctrail_host::metrics::Estimate;
 use ctrail_host::replay::{
-    Estimate, ReplayConfig, ReplayLog, ReplayStep, ReplaySummary, run_replay, segments, summarize,
+    ReplayConfig, ReplayLog, ReplayStep, ReplaySummary, run_replay, segments, summarize,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -119,7 +120,7 @@ fn step_row(s: &ReplayStep) -> String {
 /// The table's header for segments.
 const SEGMENT_HEADER: &str = "segment  track  frame  steps    ADE m    FDE m  success  ended";
 
-fn metric(v: Option<f32>) -> String {
+fn metric(v: Option<f64>) -> String {
     v.map_or("n/a".to_owned(), |v| format!("{v:.2}"))
 }
 
@@ -146,20 +147,25 @@ fn segment_row(k: usize, log: &ReplayLog) -> String {
         log.config.ego,
         log.config.start_frame,
         log.steps.len(),
-        metric(log.ade),
-        metric(log.fde),
-        match log.success {
-            Some(true) => "yes",
-            Some(false) => "no",
-            None => "n/a",
-        },
+        metric(log.score.ade()),
+        metric(log.score.fde()),
+        yes_no(log.score.success),
         ended(log)
     )
 }
 
-fn estimate(e: Option<Estimate>) -> String {
+fn yes_no(b: bool) -> &'static str {
+    if b { "yes" } else { "no" }
+}
+
+fn estimate(e: Option<Estimate>, scale: f64, unit: &str) -> String {
     e.map_or("n/a".to_owned(), |e| {
-        format!("{:.2} ± {:.2} m (n = {})", e.mean, e.half_width, e.samples)
+        format!(
+            "{:.2} ± {:.2}{unit} (n = {})",
+            e.mean * scale,
+            e.half_width * scale,
+            e.samples
+        )
     })
 }
 
@@ -171,12 +177,13 @@ fn summary_lines(summary: &ReplaySummary) -> Vec<String> {
         .map_or("n/a".to_owned(), |v| format!("{:.1} %", 100.0 * v));
     vec![
         format!(
-            "ADE      {}  (against the logged human trajectory, SPEC §9; 95 % interval)",
-            estimate(summary.ade)
+            "ADE      {}  (open loop at H = 5 against the logged human, SPEC §9.2; 95 % interval)",
+            estimate(summary.ade, 1.0, " m")
         ),
-        format!("FDE      {}", estimate(summary.fde)),
+        format!("FDE      {}", estimate(summary.fde, 1.0, " m")),
+        format!("SR       {}", estimate(summary.sr, 100.0, " %")),
         format!(
-            "SR       {sr}  ({} of {} segments)",
+            "SR_cl    {sr}  ({} of {} segments succeed in the closed loop, SPEC §9.1)",
             summary.success.hits, summary.success.trials
         ),
         format!(
@@ -197,19 +204,23 @@ fn summary_markdown(
     summary: &ReplaySummary,
 ) -> String {
     let mut md = format!(
-        "# ctrail replay: {} recording {}\n\n| segment | track | start frame | steps | ADE (m) | FDE (m) | success | ended |\n|---|---|---|---|---|---|---|---|\n",
+        "# ctrail replay: {} recording {}\n\n| segment | track | start frame | steps | ADE (m) | FDE (m) | SR | progress (m) | logged (m) | success | ended |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
         kind.name(),
         recording.id
     );
     for (k, log) in logs.iter().enumerate() {
         md.push_str(&format!(
-            "| {k} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {k} | {} | {} | {} | {} | {} | {} of {} | {:.1} | {:.1} | {} | {} |\n",
             log.config.ego,
             log.config.start_frame,
             log.steps.len(),
-            metric(log.ade),
-            metric(log.fde),
-            log.success.map_or("n/a", |s| if s { "yes" } else { "no" }),
+            metric(log.score.ade()),
+            metric(log.score.fde()),
+            log.score.open_loop.hits,
+            log.score.open_loop.cycles,
+            log.score.progress,
+            log.score.progress_ref,
+            yes_no(log.score.success),
             ended(log)
         ));
     }
@@ -228,18 +239,23 @@ fn summary_markdown(
 }
 
 fn summary_csv(logs: &[ReplayLog]) -> String {
-    let mut csv =
-        String::from("segment,track,start_frame,steps,ade_m,fde_m,success,crashed,off_road\n");
+    let mut csv = String::from(
+        "segment,track,start_frame,steps,ade_m,fde_m,sr,progress_m,progress_logged_m,success,crashed,off_road\n",
+    );
     for (k, log) in logs.iter().enumerate() {
-        let num = |v: Option<f32>| v.map_or(String::new(), |v| format!("{v}"));
+        let num = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v}"));
+        let s = &log.score;
         csv.push_str(&format!(
-            "{k},{},{},{},{},{},{},{},{}\n",
+            "{k},{},{},{},{},{},{},{},{},{},{},{}\n",
             log.config.ego,
             log.config.start_frame,
             log.steps.len(),
-            num(log.ade),
-            num(log.fde),
-            log.success.map_or(String::new(), |s| s.to_string()),
+            num(s.ade()),
+            num(s.fde()),
+            num(s.sr()),
+            s.progress,
+            s.progress_ref,
+            s.success,
             log.crashed,
             log.off_road
         ));

@@ -333,25 +333,10 @@ pub fn row(s: &StepRecord) -> String {
     line
 }
 
-/// The lines after the table: ADE, FDE, success, latency medians.
+/// The lines after the table: ADE, FDE, SR, success, latency medians.
 #[must_use]
 pub fn summary(log: &EpisodeLog) -> Vec<String> {
-    let metric = |v: Option<f32>| v.map_or("n/a".to_owned(), |v| format!("{v:.3} m"));
-    let mut lines = vec![
-        format!(
-            "ADE      {}  (against the reference driver, SPEC §9)",
-            metric(log.ade)
-        ),
-        format!("FDE      {}", metric(log.fde)),
-        format!(
-            "success  {}",
-            match log.success {
-                Some(true) => "yes",
-                Some(false) => "no",
-                None => "n/a",
-            }
-        ),
-    ];
+    let mut lines = log.score.lines().to_vec();
     let mut ending = Vec::new();
     if let Some(s) = log.steps.iter().find(|s| s.crashed) {
         ending.push(format!("ego crashed at step {}", s.step));
