@@ -96,7 +96,7 @@ fn run_with_no_flags_is_offline_and_writes_its_log_and_figures() {
         assert_eq!(row[0], k.to_string(), "{stdout}");
         assert!(Action::from_name(row[1]).is_some(), "{stdout}");
     }
-    for key in ["ADE ", "FDE ", "success ", "latency "] {
+    for key in ["ADE ", "FDE ", "SR ", "success ", "latency "] {
         assert!(
             stdout.lines().any(|l| l.starts_with(key)),
             "no {key}line: {stdout}"
@@ -120,7 +120,10 @@ fn run_with_no_flags_is_offline_and_writes_its_log_and_figures() {
         assert!(step["trust"]["c_t"].is_number());
         assert!(step["plan"]["root"].is_array());
     }
-    assert!(log["ade"].is_number() && log["fde"].is_number());
+    let score = &log["score"];
+    assert_eq!(score["open_loop"]["cycles"], 10, "{score}");
+    assert!(score["open_loop"]["ade_sum"].is_number(), "{score}");
+    assert!(score["return"].is_number() && score["progress"].is_number(), "{score}");
     assert_svg(&out_dir.join("trajectory.svg"), "<polygon");
     assert_svg(&out_dir.join("trust.svg"), "<polyline");
 }
