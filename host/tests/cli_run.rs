@@ -123,7 +123,10 @@ fn run_with_no_flags_is_offline_and_writes_its_log_and_figures() {
     let score = &log["score"];
     assert_eq!(score["open_loop"]["cycles"], 10, "{score}");
     assert!(score["open_loop"]["ade_sum"].is_number(), "{score}");
-    assert!(score["return"].is_number() && score["progress"].is_number(), "{score}");
+    assert!(
+        score["return"].is_number() && score["progress"].is_number(),
+        "{score}"
+    );
     assert_svg(&out_dir.join("trajectory.svg"), "<polygon");
     assert_svg(&out_dir.join("trust.svg"), "<polyline");
 }

@@ -47,8 +47,8 @@ mod run;
 mod summary;
 
 pub use grid::{
-    Advice, AdvisorKind, Cell, Environment, Grid, HighdSource, Method, Profiles,
-    REPLAY_STEPS, Setting, Shard, ShieldSetting, world_model_name,
+    Advice, AdvisorKind, Cell, Environment, Grid, HighdSource, Method, Profiles, REPLAY_STEPS,
+    Setting, Shard, ShieldSetting, world_model_name,
 };
 pub use highway_env::HighwayEnvRunner;
 pub use run::{EvalError, Harness, LlmFactory, episodes_per_unit, evaluate};
