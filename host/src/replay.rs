@@ -48,7 +48,7 @@ use ctrail_core::planner::{Planner, UpdateReport};
 use ctrail_core::sim::collision::{Body, is_colliding};
 use ctrail_core::sim::kinematics::{LENGTH, WIDTH};
 use ctrail_core::sim::planning::{
-    observe, reference_step_watched, reference_world, world_from_observation_in,
+    observe, reference_step_watched, reference_world, world_from_observation_with,
 };
 use ctrail_core::sim::reward;
 use ctrail_core::sim::setup::sim_config;
@@ -568,7 +568,8 @@ fn drive_step(
         neighbours: heapless::Vec::new(),
         ..before
     };
-    let scored: EpisodeWorld = world_from_observation_in(&alone, *world.config())?;
+    let mut scored = EpisodeWorld::blank();
+    world_from_observation_with(&mut scored, &alone, *world.config())?;
     let outcome = StepOutcome {
         crashed: v.crashed,
         ..reward::evaluate(&scored, Action::Idle)
@@ -628,13 +629,16 @@ pub fn run_replay(
             .collect()
     };
     let dt = 1.0 / f32::from(sim.policy_frequency.max(1));
+    // The world each step executes in, rebuilt in place from the step's
+    // observation.
+    let mut world = EpisodeWorld::blank();
 
     for step in 0..episode.steps {
         let next_frame = frame.saturating_add(per_step);
         let Some(logged) = track.at(next_frame) else {
             break; // The log ends: nothing to compare with.
         };
-        let mut world: EpisodeWorld = world_from_observation_in(&obs, sim)?;
+        world_from_observation_with(&mut world, &obs, sim)?;
         let cycle = match episode.driver {
             EgoDriver::Planner => Some(plan_cycle(
                 episode,
