@@ -262,7 +262,7 @@ pub fn spawn_world(config: &EpisodeConfig) -> Result<EpisodeWorld, SimError> {
 /// crash, leaving the road, or the scenario's own end.
 #[must_use]
 pub fn ends_episode(outcome: &StepOutcome) -> bool {
-    outcome.terminated || outcome.truncated || outcome.crashed || !outcome.on_road
+    outcome.ends_episode()
 }
 
 /// One cycle of recall and plan: the prompt of `observation`, `M` answers

@@ -1,28 +1,45 @@
-//! The planner as a process (`ctrail serve`): for each new observation
-//! that arrives on `ctrail/observation`, `update` with the reward of the
-//! step that led to it, then recall and plan ([`plan_cycle`], the very
-//! cycle of the in-process loop), and publish the plan on `ctrail/plan`.
+//! The planner as a process (`ctrail serve`): every observation that
+//! arrives on `ctrail/observation` is answered on `ctrail/plan` by a
+//! [`PlanMsg`] carrying its episode id, its sequence number and a status —
+//! planned, resent or refused with a reason code and the field it is about
+//! (`docs/ipc.md` is the interface control document).
 //!
-//! - One planner per episode: an observation whose sequence number does
-//!   not follow the last one answered starts a fresh planner with the
-//!   configured seed, so a two-process episode equals the in-process one.
+//! - **Episodes** are the controller's: the planner keeps one planner (and
+//!   its trust) per episode id. A new id gets a fresh planner with the
+//!   configured seed, so a two-process episode equals the in-process one;
+//!   the same id continues it, `update` with the reward of the step that
+//!   led to the observation, then recall and plan ([`plan_cycle`], the
+//!   very cycle of the in-process loop). Within an episode sequence
+//!   numbers only go up: one below the last answered is refused.
 //! - The same observation again (a controller that re-sent it after a
-//!   timeout) gets the same plan again, not a new search: a search draws
-//!   from the planner's RNG, and a second draw would change every later
-//!   plan.
-//! - Only the newest waiting observation is answered; older ones are
-//!   stale by the time the planner is free.
+//!   timeout) gets the same plan again, marked resent, not a new search: a
+//!   search draws from the planner's RNG, and a second draw would change
+//!   every later plan.
+//! - A refusal changes nothing: the episode goes on with the planner it
+//!   had. Everything the message or the planner can refuse is checked
+//!   before the planner is touched.
+//! - Only the newest waiting observation is planned for; older ones still
+//!   waiting are refused as superseded (they are stale by the time the
+//!   planner is free; a copy of one already answered, a controller's
+//!   re-send, needs no second answer), so every observation received gets
+//!   an answer in the
+//!   same turn of the loop, one poll period after it arrived at most (plus
+//!   the planning of the one before, if the planner was busy).
 //! - With no controller connected the loop idles, looking for dead nodes
 //!   every [`ServeConfig::housekeeping`] (a killed controller's publisher
 //!   stays registered until someone removes it).
 
 use crate::episode::{CycleRecord, EpisodeConfig, EpisodeError, EpisodeWorld, plan_cycle};
 use crate::llm::LlmBackend;
-use ctrail_core::planner::Planner;
-use ctrail_ipc::link::{self, Link};
-use ctrail_ipc::{IpcError, MsgError, ObservationMsg, PlanMsg, Stop};
-use std::fmt;
+use ctrail_core::observation::Observation;
+use ctrail_core::planner::{Planner, PlanningModel};
+use ctrail_ipc::link::{self, Link, PlanPublisher, Poll};
+use ctrail_ipc::{Field, IpcError, ObservationMsg, PlanMsg, Reason, Refusal, Stop};
 use std::time::{Duration, Instant};
+
+// The message holds what the planner's world holds: `ctrail-ipc` sizes
+// its neighbour array from this type (compiles only while they agree).
+const _: fn(EpisodeWorld) -> ctrail_ipc::msg::PlannerWorld = core::convert::identity;
 
 /// How `ctrail serve` runs.
 #[derive(Clone, Debug)]
@@ -30,8 +47,8 @@ pub struct ServeConfig {
     /// The planner's configuration (its world model is always the
     /// observation: the planner has nothing else).
     pub episode: EpisodeConfig,
-    /// Sleep between looks at the observation service.
-    pub poll: Duration,
+    /// How the loop waits between looks at the observation service.
+    pub poll: Poll,
     /// How often to look for dead nodes and count controllers.
     pub housekeeping: Duration,
     /// Exit after this long without a controller (`None`: wait forever).
@@ -47,9 +64,14 @@ pub enum ServeEvent<'a> {
     Connected,
     /// Resources of dead nodes were removed.
     RemovedDeadNodes(u64),
-    /// A fresh planner for an episode starting at this observation.
-    NewEpisode(u64),
-    /// An observation was answered.
+    /// A fresh planner for a new episode.
+    NewEpisode {
+        /// The episode's id.
+        episode: u64,
+        /// The observation it starts at.
+        sequence: u64,
+    },
+    /// An observation was answered with a plan.
     Planned {
         /// The cycle's trust, plan and latencies.
         cycle: &'a CycleRecord,
@@ -59,32 +81,16 @@ pub enum ServeEvent<'a> {
         reached: usize,
     },
     /// An observation already answered came again; its plan was re-sent.
-    Resent(u64),
-    /// An observation was not answered.
-    Skipped {
-        /// Its sequence number.
-        sequence: u64,
-        /// Why.
-        why: SkipReason,
+    Resent(&'a PlanMsg),
+    /// An observation was refused.
+    Refused {
+        /// What was published.
+        msg: &'a PlanMsg,
+        /// Why, and about which field.
+        refusal: Refusal,
+        /// More for the log (the planner's own words, the bad value).
+        detail: String,
     },
-}
-
-/// Why an observation was not answered.
-#[derive(Debug)]
-pub enum SkipReason {
-    /// Its bytes are not a valid observation.
-    Malformed(MsgError),
-    /// The planner refused it (non-finite numbers, a world it cannot build).
-    Planner(EpisodeError),
-}
-
-impl fmt::Display for SkipReason {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            SkipReason::Malformed(e) => write!(f, "malformed observation: {e}"),
-            SkipReason::Planner(e) => write!(f, "{e}"),
-        }
-    }
 }
 
 /// Why the loop ended.
@@ -98,9 +104,38 @@ pub enum ServeEnd {
 
 /// One episode's planner and what it answered last.
 struct Episode {
+    id: u64,
     planner: Planner<EpisodeWorld>,
-    last: ObservationMsg,
-    plan: PlanMsg,
+    /// The last observation answered with a plan, and that plan.
+    last: Option<(ObservationMsg, PlanMsg)>,
+}
+
+/// What to do with an observation, decided before the planner is touched.
+enum Verdict {
+    /// Send this answer again.
+    Resend(PlanMsg),
+    /// Refuse it.
+    Refuse(Refusal, String),
+    /// Plan for it (boxed: a world and an observation are large).
+    Plan(Box<Accepted>),
+}
+
+/// An observation the planner can plan for.
+struct Accepted {
+    observation: Observation,
+    /// The reward of the step that led to it.
+    reward: Option<f32>,
+    /// The world built from it.
+    model: EpisodeWorld,
+}
+
+/// The planner's side of the link: the episode in hand and the answers
+/// published so far.
+struct Server<'a> {
+    config: &'a ServeConfig,
+    plans: PlanPublisher,
+    episode: Option<Episode>,
+    published: u64,
 }
 
 /// Serves plans over `link` until a signal (or the idle limit) stops it.
@@ -115,14 +150,17 @@ pub fn serve(
     mut on_event: impl FnMut(ServeEvent<'_>),
 ) -> Result<ServeEnd, IpcError> {
     let observations = link.observation_subscriber()?;
-    let plans = link.plan_publisher()?;
-    let mut episode: Option<Episode> = None;
-    let mut published = 0u64;
+    let mut server = Server {
+        config,
+        plans: link.plan_publisher()?,
+        episode: None,
+        published: 0,
+    };
     let mut connected: Option<bool> = None;
     let mut idle_since = Instant::now();
     let mut last_housekeeping: Option<Instant> = None;
     loop {
-        if let Err(stop) = link.wait(config.poll) {
+        if let Err(stop) = link.pause(config.poll) {
             return Ok(ServeEnd::Signal(stop));
         }
         if last_housekeeping.is_none_or(|t| t.elapsed() >= config.housekeeping) {
@@ -149,91 +187,200 @@ pub fn serve(
                 return Ok(ServeEnd::Idle);
             }
         }
-        let mut newest: Option<(ObservationMsg, Instant)> = None;
-        link::drain(&observations, |m| newest = Some((m, Instant::now())))?;
-        let Some((msg, received)) = newest else {
+        let mut arrived: Vec<(ObservationMsg, Instant)> = Vec::new();
+        link::drain(&observations, |m| arrived.push((m, Instant::now())))?;
+        let Some((&(newest, received), older)) = arrived.split_last() else {
             continue;
         };
         if connected != Some(true) {
             on_event(ServeEvent::Connected);
             connected = Some(true);
         }
-        if let Some(e) = &episode
-            && e.last == msg
-        {
-            link::publish(&plans, e.plan)?;
-            on_event(ServeEvent::Resent(msg.sequence));
-            continue;
+        // An older copy of the newest is answered with it, and a copy of
+        // the last observation answered (a controller's re-send) already
+        // has its answer.
+        let waiting: Vec<&(ObservationMsg, Instant)> = older
+            .iter()
+            .filter(|(m, _)| !m.same_as(&newest) && !server.answered(m))
+            .collect();
+        for (msg, at) in waiting {
+            let refusal = Refusal::new(Reason::Superseded, Field::Sequence);
+            let detail = format!(
+                "observation {} arrived before it was answered",
+                newest.sequence
+            );
+            server.refuse(msg, *at, refusal, detail, &mut on_event)?;
         }
-        let (observation, reward) = match msg
-            .observation()
-            .and_then(|o| Ok((o, msg.previous_reward()?)))
-        {
-            Ok(parsed) => parsed,
-            Err(e) => {
-                on_event(ServeEvent::Skipped {
-                    sequence: msg.sequence,
-                    why: SkipReason::Malformed(e),
-                });
-                continue;
-            }
-        };
-        let follows = episode
+        server.answer(&newest, received, backend, &mut on_event)?;
+    }
+}
+
+impl Server<'_> {
+    /// Whether `msg` is the observation last answered with a plan.
+    fn answered(&self, msg: &ObservationMsg) -> bool {
+        self.episode
             .as_ref()
-            .is_some_and(|e| msg.sequence > e.last.sequence);
-        let (mut planner, previous) = match episode.take() {
-            Some(e) if follows => (e.planner, Some((e.last, e.plan))),
-            _ => {
-                on_event(ServeEvent::NewEpisode(msg.sequence));
-                let fresh = Planner::new(
-                    config.episode.core,
-                    config.episode.ablation,
-                    config.episode.seed,
-                );
-                (fresh, None)
+            .and_then(|e| e.last.as_ref())
+            .is_some_and(|(seen, _)| seen.same_as(msg))
+    }
+
+    /// Answers `msg`, received at `received`: re-sent, planned or refused.
+    fn answer(
+        &mut self,
+        msg: &ObservationMsg,
+        received: Instant,
+        backend: &mut dyn LlmBackend,
+        on_event: &mut impl FnMut(ServeEvent<'_>),
+    ) -> Result<(), IpcError> {
+        let (observation, reward, model) = match self.judge(msg) {
+            Verdict::Resend(plan) => {
+                link::publish(&self.plans, plan)?;
+                on_event(ServeEvent::Resent(&plan));
+                return Ok(());
+            }
+            Verdict::Refuse(refusal, detail) => {
+                return self.refuse(msg, received, refusal, detail, on_event);
+            }
+            Verdict::Plan(accepted) => {
+                let Accepted {
+                    observation,
+                    reward,
+                    model,
+                } = *accepted;
+                (observation, reward, model)
             }
         };
-        let answered = answer(
-            &config.episode,
-            &mut planner,
+        let mut episode = match self.episode.take() {
+            Some(e) if e.id == msg.episode => e,
+            _ => {
+                on_event(ServeEvent::NewEpisode {
+                    episode: msg.episode,
+                    sequence: msg.sequence,
+                });
+                let c = &self.config.episode;
+                Episode {
+                    id: msg.episode,
+                    planner: Planner::new(c.core, c.ablation, c.seed),
+                    last: None,
+                }
+            }
+        };
+        // The reward of a step this planner did not plan is not its own.
+        let reward = reward.filter(|_| episode.last.is_some());
+        let answered = answer_with_model(
+            &self.config.episode,
+            &mut episode.planner,
             backend,
             &observation,
-            reward.filter(|_| follows),
+            reward,
+            Some(model),
         );
+        let id = episode.id;
+        self.episode = Some(episode);
         match answered {
             Ok(cycle) => {
-                let plan = PlanMsg::new(
+                let plan = PlanMsg::planned(
+                    id,
                     &cycle.plan,
-                    published,
+                    self.published,
                     received.elapsed(),
                     cycle.deadline_missed,
                 );
-                let reached = link::publish(&plans, plan)?;
-                published += 1;
+                let reached = link::publish(&self.plans, plan)?;
+                self.published += 1;
+                if let Some(e) = &mut self.episode {
+                    e.last = Some((*msg, plan));
+                }
                 on_event(ServeEvent::Planned {
                     cycle: &cycle,
                     msg: &plan,
                     reached,
                 });
-                episode = Some(Episode {
-                    planner,
-                    last: msg,
-                    plan,
-                });
+                Ok(())
             }
-            Err(why) => {
-                on_event(ServeEvent::Skipped {
-                    sequence: msg.sequence,
-                    why: SkipReason::Planner(why),
-                });
-                // The episode goes on with the plan it had.
-                episode = previous.map(|(last, plan)| Episode {
-                    planner,
-                    last,
-                    plan,
-                });
+            Err(e) => {
+                let refusal = Refusal::new(Reason::Planner, Field::Whole);
+                self.refuse(msg, received, refusal, e.to_string(), on_event)
             }
         }
+    }
+
+    /// What to do with `msg`, from its bytes and the episode in hand.
+    fn judge(&self, msg: &ObservationMsg) -> Verdict {
+        let refuse =
+            |reason, field, detail: String| Verdict::Refuse(Refusal::new(reason, field), detail);
+        let last = self
+            .episode
+            .as_ref()
+            .filter(|e| e.id == msg.episode)
+            .and_then(|e| e.last.as_ref());
+        if let Some((seen, plan)) = last {
+            if seen.same_as(msg) {
+                return Verdict::Resend(plan.resent());
+            }
+            if msg.sequence < seen.sequence {
+                let detail = format!("{} after {}", msg.sequence, seen.sequence);
+                return refuse(Reason::SequenceBackwards, Field::Sequence, detail);
+            }
+            if msg.sequence == seen.sequence {
+                return refuse(
+                    Reason::SequenceReused,
+                    Field::Sequence,
+                    msg.sequence.to_string(),
+                );
+            }
+        }
+        let (observation, reward) = match msg.read() {
+            Ok(read) => read,
+            Err(refusal) => return Verdict::Refuse(refusal, refusal.to_string()),
+        };
+        if !observation.is_finite() {
+            return refuse(
+                Reason::NotFinite,
+                Field::Whole,
+                "a number is NaN or infinite".into(),
+            );
+        }
+        match EpisodeWorld::from_observation(&observation) {
+            Ok(model) => Verdict::Plan(Box::new(Accepted {
+                observation,
+                reward,
+                model,
+            })),
+            Err(e) => refuse(Reason::WorldModel, Field::Whole, e.to_string()),
+        }
+    }
+
+    /// Publishes the refusal of `msg`.
+    fn refuse(
+        &mut self,
+        msg: &ObservationMsg,
+        received: Instant,
+        refusal: Refusal,
+        detail: String,
+        on_event: &mut impl FnMut(ServeEvent<'_>),
+    ) -> Result<(), IpcError> {
+        let cycle = self
+            .episode
+            .as_ref()
+            .filter(|e| e.id == msg.episode)
+            .map_or(0, |e| e.planner.cycle());
+        let answer = PlanMsg::refused(
+            msg.episode,
+            msg.sequence,
+            self.published,
+            cycle,
+            refusal,
+            received.elapsed(),
+        );
+        link::publish(&self.plans, answer)?;
+        self.published += 1;
+        on_event(ServeEvent::Refused {
+            msg: &answer,
+            refusal,
+            detail,
+        });
+        Ok(())
     }
 }
 
@@ -247,8 +394,24 @@ pub fn answer(
     config: &EpisodeConfig,
     planner: &mut Planner<EpisodeWorld>,
     backend: &mut dyn LlmBackend,
-    observation: &ctrail_core::observation::Observation,
+    observation: &Observation,
     reward: Option<f32>,
+) -> Result<CycleRecord, EpisodeError> {
+    answer_with_model(config, planner, backend, observation, reward, None)
+}
+
+/// [`answer`] on a world model already built from `observation` (`None`:
+/// recall builds it).
+///
+/// # Errors
+/// When the planner refuses the observation.
+pub fn answer_with_model(
+    config: &EpisodeConfig,
+    planner: &mut Planner<EpisodeWorld>,
+    backend: &mut dyn LlmBackend,
+    observation: &Observation,
+    reward: Option<f32>,
+    model: Option<EpisodeWorld>,
 ) -> Result<CycleRecord, EpisodeError> {
     if let Some(reward) = reward {
         planner
@@ -261,6 +424,6 @@ pub fn answer(
         backend,
         observation,
         observation.sequence,
-        None,
+        model,
     )
 }

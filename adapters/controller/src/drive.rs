@@ -1,6 +1,8 @@
 //! The vehicle's episode: each policy step publish the observation, then
 //! run the step's frames, commanding at every control tick
 //! ([`crate::tick`]) whatever plan the [`PlanTracker`] says is new.
+//! Every observation carries the episode's id; only plans that carry it
+//! back count.
 //!
 //! Two modes:
 //! - **lock-step**: before a step the controller waits (up to
@@ -17,12 +19,12 @@
 use crate::record::{AppliedPlan, EgoState, Ending, EpisodeResult, Received, StepResult};
 use crate::tick::TickClock;
 use crate::tracker::{Offer, PlanTracker, TickEvent};
-use ctrail_core::observation::Observation;
-use ctrail_core::sim::SimError;
+use ctrail_core::observation::{Observation, Scenario};
 use ctrail_core::sim::planning::observe;
-use ctrail_host::episode::{EpisodeConfig, ends_episode, spawn_world};
+use ctrail_core::sim::setup::{SceneConfig, spawn_scene};
+use ctrail_core::sim::{SimError, World};
 use ctrail_ipc::link::{self, Link, OBSERVATION_SERVICE, PlanSubscriber};
-use ctrail_ipc::{IpcError, ObservationMsg, Stop};
+use ctrail_ipc::{IpcError, MsgError, ObservationMsg, Stop};
 use std::fmt;
 use std::time::{Duration, Instant};
 
@@ -49,9 +51,16 @@ impl Mode {
 /// How the controller drives.
 #[derive(Clone, Debug)]
 pub struct DriveConfig {
-    /// The scene (scenario, seed, density) and the number of steps, as
-    /// `ctrail run` builds it.
-    pub episode: EpisodeConfig,
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The scene's seed (as `ctrail run --seed`).
+    pub seed: u64,
+    /// The scene's density and width (`ctrail run`'s default: seen).
+    pub scene: SceneConfig,
+    /// Policy steps at most.
+    pub steps: u32,
+    /// The episode's id, in every observation.
+    pub episode: u64,
     /// Lock-step or real-time.
     pub mode: Mode,
     /// Real-time: wall time of one policy step.
@@ -74,6 +83,8 @@ pub enum DriveError {
     Sim(SimError),
     /// iceoryx2 failed.
     Ipc(IpcError),
+    /// An observation does not fit its message.
+    Msg(MsgError),
     /// Lock-step: no planner subscribed within the connect timeout.
     NoPlanner(Duration),
 }
@@ -83,6 +94,7 @@ impl fmt::Display for DriveError {
         match self {
             DriveError::Sim(e) => write!(f, "simulator: {e}"),
             DriveError::Ipc(e) => write!(f, "{e}"),
+            DriveError::Msg(e) => write!(f, "observation message: {e}"),
             DriveError::NoPlanner(t) => write!(
                 f,
                 "no planner subscribed to {OBSERVATION_SERVICE} within {} ms (is `ctrail serve` running with the same --ipc-prefix?)",
@@ -97,6 +109,12 @@ impl std::error::Error for DriveError {}
 impl From<SimError> for DriveError {
     fn from(e: SimError) -> Self {
         DriveError::Sim(e)
+    }
+}
+
+impl From<MsgError> for DriveError {
+    fn from(e: MsgError) -> Self {
+        DriveError::Msg(e)
     }
 }
 
@@ -129,19 +147,30 @@ impl Ports<'_> {
         let mut arrived = Vec::new();
         link::drain(self.plans, |m| arrived.push(m))?;
         for m in arrived {
+            let mut refusal = None;
             let taken_as = match self.tracker.offer(m) {
                 Ok(Offer::Accepted) => "accepted",
                 Ok(Offer::Old) => "old",
                 Ok(Offer::Foreign) => "foreign",
+                Ok(Offer::Refused(r)) => {
+                    say(format!(
+                        "refused  observation {} by the planner: {r}; keeping the plan in force",
+                        m.observation
+                    ));
+                    refusal = Some(r.to_string());
+                    "refused"
+                }
                 Err(e) => {
-                    say(format!("plan     {} refused: {e}", m.sequence));
+                    say(format!("plan     {} unreadable: {e}", m.sequence));
                     "invalid"
                 }
             };
             self.received.push(Received {
+                episode: m.episode,
                 sequence: m.sequence,
                 observation: m.observation,
                 taken_as,
+                refusal,
             });
         }
         Ok(())
@@ -169,8 +198,7 @@ pub fn drive(
     config: &DriveConfig,
     mut say: impl FnMut(String),
 ) -> Result<EpisodeResult, DriveError> {
-    let episode = &config.episode;
-    let mut world = spawn_world(episode)?;
+    let mut world: World = spawn_scene(config.scenario, &config.scene, config.seed)?;
     let clock = TickClock::new(
         world.config().frames_per_step(),
         world.config().policy_frequency,
@@ -180,7 +208,7 @@ pub fn drive(
     let mut ports = Ports {
         link,
         plans: &plans,
-        tracker: PlanTracker::new(config.stale_after),
+        tracker: PlanTracker::new(config.episode, config.stale_after),
         received: Vec::new(),
     };
     let start = Instant::now();
@@ -202,7 +230,7 @@ pub fn drive(
         }
     }
 
-    'episode: for step in 0..episode.steps {
+    'episode: for step in 0..config.steps {
         if ended == Ending::Signal {
             break;
         }
@@ -217,7 +245,7 @@ pub fn drive(
         }
         let published_at = Instant::now();
         let stamp = u64::try_from(published_at.duration_since(start).as_nanos()).unwrap_or(0);
-        let msg = ObservationMsg::new(&observation, stamp, reward);
+        let msg = ObservationMsg::new(config.episode, &observation, stamp, reward)?;
         ports.tracker.published(sequence, published_at);
         link::publish(&publisher, msg)?;
 
@@ -330,6 +358,7 @@ pub fn drive(
             plan_in_force: ports.tracker.current().map(|c| c.msg.sequence),
             stale,
             timed_out,
+            refused: ports.tracker.refused(sequence),
             reward: outcome.reward,
             crashed: outcome.crashed,
             on_road: outcome.on_road,
@@ -341,16 +370,17 @@ pub fn drive(
             ended = Ending::Signal;
             break;
         }
-        if ends_episode(&outcome) && !config.run_past_end {
+        if outcome.ends_episode() && !config.run_past_end {
             ended = Ending::Terminated;
             break;
         }
     }
     Ok(EpisodeResult {
-        scenario: episode.scenario,
-        seed: episode.seed,
+        scenario: config.scenario,
+        seed: config.seed,
+        episode: config.episode,
         mode: config.mode.name(),
-        steps_asked: episode.steps,
+        steps_asked: config.steps,
         initial_ego,
         steps,
         plans_received: ports.received,

@@ -13,7 +13,7 @@ mod tracker;
 
 use clap::{Parser, ValueEnum};
 use ctrail_core::observation::Scenario;
-use ctrail_host::episode::EpisodeConfig;
+use ctrail_core::sim::setup::SceneConfig;
 use ctrail_ipc::{IpcArgs, Link};
 use drive::{DriveConfig, Mode, drive};
 use std::io::Write;
@@ -35,6 +35,10 @@ struct Args {
     /// Policy steps at most.
     #[arg(long, default_value_t = 10)]
     steps: u32,
+    /// The episode's id, in every observation [default: a fresh random
+    /// one per run, so no other run's plan can pass for this one's].
+    #[arg(long)]
+    episode: Option<u64>,
     /// `lockstep`: wait for each observation's plan (equals `ctrail run
     /// --world-model observation`); `realtime`: paced by the clock.
     #[arg(long, value_enum, default_value_t = ModeArg::Lockstep)]
@@ -83,12 +87,11 @@ fn say(text: &str) {
 
 fn run(args: &Args) -> Result<(), String> {
     let config = DriveConfig {
-        episode: EpisodeConfig {
-            scenario: args.scenario,
-            seed: args.seed,
-            steps: args.steps,
-            ..EpisodeConfig::default()
-        },
+        scenario: args.scenario,
+        seed: args.seed,
+        scene: SceneConfig::SEEN,
+        steps: args.steps,
+        episode: args.episode.unwrap_or_else(fresh_episode_id),
         mode: match args.mode {
             ModeArg::Lockstep => Mode::Lockstep,
             ModeArg::Realtime => Mode::Realtime,
@@ -108,10 +111,11 @@ fn run(args: &Args) -> Result<(), String> {
     });
     let link = Link::open(&args.ipc, "ctrail-controller").map_err(|e| e.to_string())?;
     say(&format!(
-        "ctrail-controller: {}, seed {}, {} steps, {}{}, stale after {} ms, prefix {}",
+        "ctrail-controller: {}, seed {}, {} steps, episode {:016x}, {}{}, stale after {} ms, prefix {}",
         args.scenario.name(),
         args.seed,
         args.steps,
+        config.episode,
         config.mode.name(),
         match config.mode {
             Mode::Realtime => format!(" (a step every {} ms)", config.period.as_millis()),
@@ -139,6 +143,19 @@ fn run(args: &Args) -> Result<(), String> {
         out.display()
     ));
     Ok(())
+}
+
+/// A random episode id: std's per-process random hash keys over the clock
+/// and the process id (no two runs share one but by a 2^-64 chance).
+fn fresh_episode_id() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    h.write_u128(now);
+    h.write_u32(std::process::id());
+    h.finish()
 }
 
 fn main() -> ExitCode {

@@ -67,6 +67,9 @@ pub struct StepResult {
     pub stale: bool,
     /// Lock-step: no plan for this step's observation came in time.
     pub timed_out: bool,
+    /// The planner refused this step's observation (the plan in force
+    /// stayed).
+    pub refused: bool,
     /// The step's reward in `[0, 1]`.
     pub reward: f32,
     /// Whether the ego crashed in this step.
@@ -77,16 +80,21 @@ pub struct StepResult {
     pub ego: EgoState,
 }
 
-/// A plan as received.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+/// A plan message as received.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct Received {
+    /// The episode it answers.
+    pub episode: u64,
     /// The planner's sequence number.
     pub sequence: u64,
     /// The observation it answers.
     pub observation: u64,
-    /// `accepted`, `old` (already answered), `foreign` (an observation
-    /// never published here) or `invalid`.
+    /// `accepted`, `old` (already answered), `foreign` (another episode's,
+    /// or an observation never published here), `refused` (no plan for
+    /// one of ours) or `invalid`.
     pub taken_as: &'static str,
+    /// Why the planner refused it, when it did.
+    pub refusal: Option<String>,
 }
 
 /// Why the episode ended.
@@ -108,6 +116,8 @@ pub struct EpisodeResult {
     pub scenario: Scenario,
     /// The scene's seed.
     pub seed: u64,
+    /// The episode's id, in every observation published.
+    pub episode: u64,
     /// `lockstep` or `realtime`.
     pub mode: &'static str,
     /// Steps asked for.

@@ -1,5 +1,8 @@
 //! Which plan the vehicle follows: the newest that answers an observation
-//! this controller published. A plan is applied once, at the first
+//! this controller published in its episode (a plan of another episode id
+//! is someone else's, however well its sequence number fits). A refusal
+//! of one of its observations answers it too, with no plan: the plan in
+//! force stays. A plan is applied once, at the first
 //! control tick after it arrives; until a newer one comes the vehicle
 //! keeps its targets (lane and speed set-point), i.e. it keeps the last
 //! plan. A plan older than `stale_after` (its age counted from the
@@ -7,7 +10,7 @@
 //! is marked stale, once; a newer plan clears the mark (plans resumed).
 
 use ctrail_core::planner::Plan;
-use ctrail_ipc::{MsgError, PlanMsg};
+use ctrail_ipc::{MsgError, PlanMsg, Refusal, Status};
 use std::time::{Duration, Instant};
 
 /// The plan in force.
@@ -26,9 +29,12 @@ pub enum Offer {
     Accepted,
     /// It answers an observation already answered (a re-sent plan).
     Old,
-    /// It answers an observation this controller never published (a
-    /// previous episode's plan, replayed).
+    /// It answers an observation this controller never published: another
+    /// episode's plan (the service hands a new subscriber the last plan
+    /// sent), or one for a sequence number not yet published.
     Foreign,
+    /// It refuses an observation of this controller.
+    Refused(Refusal),
 }
 
 /// What happened at a control tick.
@@ -57,19 +63,24 @@ pub enum TickEvent {
 /// The plans the controller has seen and the one it follows.
 #[derive(Debug)]
 pub struct PlanTracker {
+    episode: u64,
     stale_after: Duration,
     published: Vec<Instant>,
+    /// The newest observation answered with a refusal.
+    refused: Option<u64>,
     pending: Option<(PlanMsg, Plan)>,
     current: Option<Current>,
 }
 
 impl PlanTracker {
-    /// A tracker that marks plans stale past `stale_after`.
+    /// A tracker for `episode` that marks plans stale past `stale_after`.
     #[must_use]
-    pub fn new(stale_after: Duration) -> Self {
+    pub fn new(episode: u64, stale_after: Duration) -> Self {
         PlanTracker {
+            episode,
             stale_after,
             published: Vec::new(),
+            refused: None,
             pending: None,
             current: None,
         }
@@ -98,10 +109,18 @@ impl PlanTracker {
         pending.max(current)
     }
 
-    /// Whether a plan answering `observation` has arrived.
+    /// Whether a plan or a refusal answering `observation` has arrived.
     #[must_use]
     pub fn has_answer_to(&self, observation: u64) -> bool {
-        self.answered().is_some_and(|a| a >= observation)
+        self.answered()
+            .max(self.refused)
+            .is_some_and(|a| a >= observation)
+    }
+
+    /// Whether the planner refused `observation`.
+    #[must_use]
+    pub fn refused(&self, observation: u64) -> bool {
+        self.refused == Some(observation)
     }
 
     /// Takes a received plan.
@@ -109,10 +128,14 @@ impl PlanTracker {
     /// # Errors
     /// Its bytes are not a valid plan.
     pub fn offer(&mut self, msg: PlanMsg) -> Result<Offer, MsgError> {
-        let plan = msg.plan()?;
-        if self.age(msg.observation, Instant::now()).is_none() {
+        if msg.episode != self.episode || self.age(msg.observation, Instant::now()).is_none() {
             return Ok(Offer::Foreign);
         }
+        if let Status::Refused(refusal) = msg.status()? {
+            self.refused = self.refused.max(Some(msg.observation));
+            return Ok(Offer::Refused(refusal));
+        }
+        let plan = msg.plan()?;
         if self.answered().is_some_and(|a| msg.observation <= a) {
             return Ok(Offer::Old);
         }
@@ -162,6 +185,8 @@ mod tests {
     use ctrail_core::mcts::SelectionRule;
     use ctrail_core::planner::Plan;
 
+    const EPISODE: u64 = 0xC0FFEE;
+
     fn msg(sequence: u64, observation: u64, action: Action) -> PlanMsg {
         let plan = Plan {
             cycle: sequence,
@@ -176,14 +201,14 @@ mod tests {
             refused_expansions: 0,
             simulations: 50,
         };
-        PlanMsg::new(&plan, sequence, Duration::ZERO, false)
+        PlanMsg::planned(EPISODE, &plan, sequence, Duration::ZERO, false)
     }
 
     #[test]
     fn applies_once_keeps_the_last_marks_stale_and_resumes() {
         let t0 = Instant::now();
         let ms = Duration::from_millis;
-        let mut t = PlanTracker::new(ms(500));
+        let mut t = PlanTracker::new(EPISODE, ms(500));
         t.published(0, t0);
         assert_eq!(t.tick(t0), None);
         assert_eq!(t.offer(msg(0, 0, Action::Faster)), Ok(Offer::Accepted));
@@ -225,11 +250,65 @@ mod tests {
 
     #[test]
     fn invalid_plan_bytes_are_refused() {
-        let mut t = PlanTracker::new(Duration::from_secs(1));
+        let mut t = PlanTracker::new(EPISODE, Duration::from_secs(1));
         t.published(0, Instant::now());
         let mut m = msg(0, 0, Action::Idle);
         m.action = 17;
         assert_eq!(t.offer(m), Err(MsgError::Action(17)));
         assert!(!t.has_answer_to(0));
+    }
+}
+
+#[cfg(test)]
+mod episode_tests {
+    use super::*;
+    use ctrail_core::Action;
+    use ctrail_core::mcts::SelectionRule;
+    use ctrail_ipc::{Field, Reason};
+
+    fn plan_of(episode: u64, observation: u64) -> PlanMsg {
+        let plan = Plan {
+            cycle: 0,
+            observation,
+            action: Action::Faster,
+            c_t: 0.5,
+            rule: SelectionRule::TrustPuct,
+            degraded: None,
+            prior: [0.2; 5],
+            root: Default::default(),
+            predicted: Default::default(),
+            refused_expansions: 0,
+            simulations: 50,
+        };
+        PlanMsg::planned(episode, &plan, 54, Duration::ZERO, false)
+    }
+
+    #[test]
+    fn a_plan_of_another_episode_is_foreign_even_for_the_same_sequence() {
+        let mut t = PlanTracker::new(4, Duration::from_secs(1));
+        t.published(0, Instant::now());
+        assert_eq!(t.offer(plan_of(3, 0)), Ok(Offer::Foreign));
+        assert!(!t.has_answer_to(0));
+        assert_eq!(t.offer(plan_of(4, 0)), Ok(Offer::Accepted));
+        assert!(t.has_answer_to(0));
+    }
+
+    #[test]
+    fn a_refusal_answers_the_observation_and_keeps_the_plan_in_force() {
+        let mut t = PlanTracker::new(4, Duration::from_secs(1));
+        let t0 = Instant::now();
+        t.published(0, t0);
+        assert_eq!(t.offer(plan_of(4, 0)), Ok(Offer::Accepted));
+        assert!(matches!(t.tick(t0), Some(TickEvent::Applied { .. })));
+        t.published(1, t0);
+        let refusal = Refusal::new(Reason::NotFinite, Field::Whole);
+        let no = PlanMsg::refused(4, 1, 55, 1, refusal, Duration::ZERO);
+        assert_eq!(t.offer(no), Ok(Offer::Refused(refusal)));
+        assert!(t.has_answer_to(1) && t.refused(1) && !t.refused(0));
+        assert_eq!(t.tick(t0), None);
+        assert_eq!(t.current().unwrap().msg.observation, 0);
+        // Someone else's refusal is not ours.
+        let theirs = PlanMsg::refused(5, 1, 56, 0, refusal, Duration::ZERO);
+        assert_eq!(t.offer(theirs), Ok(Offer::Foreign));
     }
 }

@@ -2,6 +2,8 @@
 //! shared memory. Each test has its own iceoryx2 prefix and root folder,
 //! so the tests run in parallel; every wait is on a condition (a line of
 //! output, an exit) with a generous timeout, for a loaded 2-core machine.
+//! The tests that compare bits assert no wall-clock property (a plan's
+//! age, staleness): on a loaded machine those vary, the bits must not.
 //!
 //! The `ctrail` binary is looked up beside this package's
 //! `ctrail-controller` (same target folder and profile); `cargo test
@@ -277,30 +279,8 @@ fn a_lockstep_episode_over_shared_memory_equals_ctrail_run() {
     // A deadline no loaded machine misses: the comparison must be exact.
     let planner = serve(&ipc, &["--seed", seed, "--deadline", "60"]);
     let json = lockstep_episode(&ipc, &["--seed", seed, "--steps", "10"]);
-
-    let run_dir = ipc.dir.join("run");
-    let run = Command::new(ctrail())
-        .args([
-            "run",
-            "--world-model",
-            "observation",
-            "--seed",
-            seed,
-            "--steps",
-            "10",
-        ])
-        .arg("--out")
-        .arg(&run_dir)
-        .output()
-        .unwrap();
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-
     let two = read_json(&json);
-    let one = read_json(&run_dir.join("run.json"));
+    let one = ctrail_run(&ipc, seed, "10");
     let (two_steps, one_steps) = (
         two["steps"].as_array().unwrap(),
         one["steps"].as_array().unwrap(),
@@ -322,6 +302,7 @@ fn a_lockstep_episode_over_shared_memory_equals_ctrail_run() {
         .filter(|r| r["taken_as"] == "accepted")
         .map(pair)
         .collect();
+    assert!(received.iter().all(|r| r["episode"] == two["episode"]));
     assert_eq!(accepted, (0..10).map(|k| (k, k)).collect::<Vec<_>>());
     for r in received.iter().filter(|r| r["taken_as"] != "accepted") {
         assert_eq!(r["taken_as"], "old", "{r}");
@@ -334,8 +315,9 @@ fn a_lockstep_episode_over_shared_memory_equals_ctrail_run() {
         assert_eq!(applied[0]["tick"], 0, "step {k}");
         assert_eq!(applied[0]["observation"], k, "step {k}");
         assert!(applied[0]["age_ms"].as_f64().unwrap() >= 0.0);
-        assert_eq!(a["stale"], false);
+        assert_eq!(applied[0]["plan"]["observation"], k, "step {k}");
         assert_eq!(a["timed_out"], false);
+        assert_eq!(a["refused"], false);
         // The same action, the same plan field for field, the same ego
         // position (f32 written the same way by both: equal bits).
         assert_eq!(a["action"], b["plan"]["action"], "step {k}");
@@ -346,6 +328,63 @@ fn a_lockstep_episode_over_shared_memory_equals_ctrail_run() {
     }
     planner.wait_for(10, "plan", |l| l.starts_with("plan "), LONG);
     assert_eq!(planner.count(|l| l.starts_with("plan ")), 10);
+    stop_cleanly(planner);
+    ipc.assert_clean();
+}
+
+/// `ctrail run --world-model observation --seed SEED --steps STEPS`'s
+/// `run.json`.
+fn ctrail_run(ipc: &Ipc, seed: &str, steps: &str) -> Value {
+    let run_dir = ipc.dir.join(format!("run-{seed}-{steps}"));
+    let run = Command::new(ctrail())
+        .args([
+            "run",
+            "--world-model",
+            "observation",
+            "--seed",
+            seed,
+            "--steps",
+            steps,
+        ])
+        .arg("--out")
+        .arg(&run_dir)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    read_json(&run_dir.join("run.json"))
+}
+
+/// Issue 16's first defect: a second controller was first handed the
+/// first one's last plan (the plan service keeps one for a late
+/// subscriber), which answered the same sequence number, applied it and
+/// dropped its own. With episode ids it takes only its own.
+#[test]
+fn a_second_controller_in_a_row_applies_its_own_plan_not_the_first_ones() {
+    let ipc = Ipc::new("f");
+    let planner = serve(&ipc, &["--seed", "4", "--deadline", "60"]);
+    let first = read_json(&lockstep_episode(&ipc, &["--seed", "3", "--steps", "1"]));
+    let second = read_json(&lockstep_episode(&ipc, &["--seed", "4", "--steps", "1"]));
+    assert_ne!(first["episode"], second["episode"]);
+    let one = ctrail_run(&ipc, "4", "1");
+    let first_plan = &first["steps"][0]["applied"][0]["plan"];
+    let own_plan = &one["steps"][0]["plan"];
+    // The two scenes' plans differ, so taking the wrong one would show.
+    assert_ne!(first_plan, own_plan);
+    let applied = second["steps"][0]["applied"].as_array().unwrap();
+    assert_eq!(applied.len(), 1, "{second}");
+    assert_eq!(&applied[0]["plan"], own_plan);
+    assert_eq!(second["steps"][0]["ego"]["x"], one["steps"][0]["ego"][0]);
+    for r in second["plans_received"].as_array().unwrap() {
+        if r["episode"] == first["episode"] {
+            assert_eq!(r["taken_as"], "foreign", "{r}");
+        } else {
+            assert_eq!(r["episode"], second["episode"], "{r}");
+        }
+    }
     stop_cleanly(planner);
     ipc.assert_clean();
 }

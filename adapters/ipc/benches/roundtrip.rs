@@ -178,12 +178,12 @@ fn elapsed_ns(t: Instant) -> u64 {
     u64::try_from(t.elapsed().as_nanos()).unwrap_or(u64::MAX)
 }
 
-fn observation_msg(sequence: u64) -> ObservationMsg {
+fn observation_msg(sequence: u64) -> Res<ObservationMsg> {
     let obs = Observation {
         sequence,
         ..Observation::default()
     };
-    ObservationMsg::new(&obs, 0, None)
+    Ok(ObservationMsg::new(1, &obs, 0, None)?)
 }
 
 fn plan_msg() -> PlanMsg {
@@ -200,7 +200,7 @@ fn plan_msg() -> PlanMsg {
         refused_expansions: 0,
         simulations: 0,
     };
-    PlanMsg::new(&plan, 0, Duration::ZERO, false)
+    PlanMsg::planned(1, &plan, 0, Duration::ZERO, false)
 }
 
 fn ping_iceoryx2(ipc: &IpcArgs, messages: u64) -> Res<Summary> {
@@ -215,7 +215,7 @@ fn ping_iceoryx2(ipc: &IpcArgs, messages: u64) -> Res<Summary> {
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    let mut msg = observation_msg(0);
+    let mut msg = observation_msg(0)?;
     let times = ping_loop(
         messages,
         || link::connect(&observations).map_err(Into::into),
@@ -226,7 +226,7 @@ fn ping_iceoryx2(ipc: &IpcArgs, messages: u64) -> Res<Summary> {
         },
         || Ok(plans.receive()?.map(|s| s.payload().observation)),
     )?;
-    link::publish(&observations, observation_msg(STOP))?;
+    link::publish(&observations, observation_msg(STOP)?)?;
     echo.wait()?;
     Ok(summarise(times))
 }

@@ -7,7 +7,9 @@
 //! [`ObservationMsg`], [`PLAN_SERVICE`] (planner → controller) carries
 //! [`PlanMsg`]. Both keep a history of one sample, so a planner that
 //! (re)starts mid-episode is handed the latest observation and answers it
-//! at once; readers must therefore count messages by sequence number.
+//! at once; readers must therefore tell messages apart by episode id and
+//! sequence number (a new plan subscriber is first handed the last plan
+//! sent, which may answer another controller's episode).
 
 use crate::msg::{ObservationMsg, PlanMsg};
 use core::fmt;
@@ -25,6 +27,7 @@ use iceoryx2::service::ipc;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use iceoryx2_bb_posix::signal::{NonFatalFetchableSignal, SignalHandler};
 use std::path::PathBuf;
+use std::str::FromStr;
 
 /// The service observations travel on.
 pub const OBSERVATION_SERVICE: &str = "ctrail/observation";
@@ -104,6 +107,54 @@ impl fmt::Display for IpcError {
 }
 
 impl std::error::Error for IpcError {}
+
+/// How a loop waits between looks at a service (`--poll busy|sleep:MS`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Poll {
+    /// Look again at once: the lowest latency (a round trip in
+    /// microseconds), at the price of a core kept busy.
+    Busy,
+    /// Sleep this long between looks: an answer waits up to one period
+    /// (and the scheduler's wake-up) before the loop sees its question.
+    Sleep(Duration),
+}
+
+impl Default for Poll {
+    fn default() -> Self {
+        Poll::Sleep(Duration::from_millis(1))
+    }
+}
+
+impl FromStr for Poll {
+    type Err = String;
+
+    /// `busy`, or `sleep:MS` with MS a number of milliseconds in
+    /// `(0, 1000]` (fractions allowed: `sleep:0.2`).
+    fn from_str(text: &str) -> Result<Poll, String> {
+        if text == "busy" {
+            return Ok(Poll::Busy);
+        }
+        let bad = || format!("`{text}`: give busy or sleep:MS (0 < MS <= 1000, e.g. sleep:1)");
+        let ms: f64 = text
+            .strip_prefix("sleep:")
+            .and_then(|ms| ms.parse().ok())
+            .ok_or_else(bad)?;
+        if ms > 0.0 && ms <= 1000.0 {
+            Ok(Poll::Sleep(Duration::from_secs_f64(ms / 1e3)))
+        } else {
+            Err(bad())
+        }
+    }
+}
+
+impl fmt::Display for Poll {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Poll::Busy => f.write_str("busy"),
+            Poll::Sleep(d) => write!(f, "sleep:{}", d.as_secs_f64() * 1e3),
+        }
+    }
+}
 
 /// The process was asked to stop.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -200,10 +251,21 @@ impl Link {
         // The node's signal handler (installed when it was created)
         // records which one came.
         std::thread::sleep(dt);
-        match SignalHandler::last_signal() {
-            Some(NonFatalFetchableSignal::Interrupt) => Err(Stop::Interrupt),
-            Some(NonFatalFetchableSignal::Terminate) => Err(Stop::Terminate),
-            _ => Ok(()),
+        stop_requested()
+    }
+
+    /// Waits as `poll` says before the next look, or returns why the
+    /// process must stop.
+    ///
+    /// # Errors
+    /// SIGINT or SIGTERM arrived since the last call.
+    pub fn pause(&self, poll: Poll) -> Result<(), Stop> {
+        match poll {
+            Poll::Sleep(dt) => self.wait(dt),
+            Poll::Busy => {
+                std::hint::spin_loop();
+                stop_requested()
+            }
         }
     }
 
@@ -270,6 +332,15 @@ impl Link {
     }
 }
 
+/// Whether SIGINT or SIGTERM arrived since the last look.
+fn stop_requested() -> Result<(), Stop> {
+    match SignalHandler::last_signal() {
+        Some(NonFatalFetchableSignal::Interrupt) => Err(Stop::Interrupt),
+        Some(NonFatalFetchableSignal::Terminate) => Err(Stop::Terminate),
+        _ => Ok(()),
+    }
+}
+
 fn open_service<T: fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<Service>,
     name: &str,
@@ -333,4 +404,35 @@ pub fn drain<T: fmt::Debug + ZeroCopySend + Copy + 'static>(
         n += 1;
     }
     Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn poll_modes_parse_and_print_back() {
+        assert_eq!("busy".parse(), Ok(Poll::Busy));
+        assert_eq!("sleep:1".parse(), Ok(Poll::Sleep(Duration::from_millis(1))));
+        assert_eq!(
+            "sleep:0.25".parse(),
+            Ok(Poll::Sleep(Duration::from_micros(250)))
+        );
+        for bad in [
+            "",
+            "sleep",
+            "sleep:",
+            "sleep:0",
+            "sleep:-1",
+            "sleep:2000",
+            "spin",
+            "sleep:NaN",
+        ] {
+            assert!(bad.parse::<Poll>().is_err(), "{bad}");
+        }
+        for p in [Poll::Busy, Poll::Sleep(Duration::from_micros(1500))] {
+            assert_eq!(p.to_string().parse(), Ok(p));
+        }
+        assert_eq!(Poll::default().to_string(), "sleep:1");
+    }
 }

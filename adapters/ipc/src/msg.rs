@@ -5,38 +5,55 @@
 //! payload is `#[repr(C)]`, fixed size, without pointers or `Drop`, every
 //! byte a named field (the padding is explicit, so no byte is
 //! uninitialised), and carries a versioned `type_name` that both sides
-//! must agree on. Enums travel as `u8` codes: the reader checks each one
-//! and returns a [`MsgError`] for a code it does not know, never a panic.
-//! Converting a core value to its message and back gives the same value,
-//! bit for bit (pinned by the tests, edge values included). Units are
-//! those of the core: m, m/s, m/s², rad, s.
+//! must agree on: the version goes up with every change of a layout or of
+//! a field's meaning. Enums travel as `u8` codes: the reader checks each
+//! one and returns a typed error for a code it does not know, never a
+//! panic. Converting a core value to its message and back gives the same
+//! value, bit for bit (pinned by the tests, edge values included). Units
+//! are those of the core: m, m/s, m/s², rad, s. `docs/ipc.md` is the
+//! interface control document of both.
+//!
+//! Both messages carry the controller's **episode id**: the planner keys
+//! its planner (and its trust) on it, and a controller takes only plans
+//! that carry its own.
 
+use crate::status::{Field, Reason, Refusal, Status};
 use core::fmt;
 use core::time::Duration;
 use ctrail_core::Action;
 use ctrail_core::mcts::SelectionRule;
 use ctrail_core::mcts::tree::{PREDICTED_STEPS, PredictedStep, RootAction};
-use ctrail_core::observation::{
-    DEFAULT_NEIGHBOURS, Observation, RoadObservation, Scenario, VehicleObservation,
-};
+use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_core::planner::{Degradation, Plan};
 use ctrail_core::relation::Pose;
+use ctrail_core::sim::World;
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Neighbours an [`ObservationMsg`] holds: the core's default capacity.
-pub const NEIGHBOURS: usize = DEFAULT_NEIGHBOURS;
+/// The world the planner behind `ctrail serve` rebuilds from each
+/// observation: the core's default world, whose vehicles include the ego.
+pub type PlannerWorld = World;
+
+/// The vehicles a world of this type holds.
+const fn vehicles<const N: usize, const L: usize>(_: Option<&World<N, L>>) -> usize {
+    N
+}
+
+/// Neighbours an [`ObservationMsg`] holds: what [`PlannerWorld`] holds
+/// beside the ego (31), so that every observation the message can carry
+/// is one the planner can build its world from.
+pub const NEIGHBOURS: usize = vehicles(None::<&PlannerWorld>) - 1;
 
 /// Predicted ego poses a [`PlanMsg`] holds: the search's principal
 /// variation length.
 pub const PREDICTED: usize = PREDICTED_STEPS;
 
-/// Why a message's bytes are not a valid core value.
+/// Why a message cannot be written from a value, or its bytes are not a
+/// valid value (the plan's side; an observation's bytes are judged by
+/// [`ObservationMsg::read`], whose answer is a [`Refusal`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MsgError {
-    /// The scenario code is not one of [`Scenario::ALL`].
-    Scenario(u8),
-    /// More neighbours claimed than [`NEIGHBOURS`].
-    NeighbourCount(u8),
+    /// An observation with more neighbours than [`NEIGHBOURS`].
+    TooManyNeighbours(usize),
     /// An action code outside SPEC §1's five.
     Action(u8),
     /// A selection-rule code that is neither PUCT (0) nor UCB1 (1).
@@ -47,14 +64,21 @@ pub enum MsgError {
     PredictedCount(u8),
     /// A yes/no byte that is neither 0 nor 1 (named by its field).
     Flag(&'static str, u8),
+    /// A status code outside 0 ..= 2.
+    Status(u8),
+    /// A refusal's reason code that no [`Reason`] has.
+    Reason(u16),
+    /// A refusal's `(field, index)` that no [`Field`] has.
+    Field(u8, u8),
+    /// The message is a refusal, not a plan.
+    Refused(Refusal),
 }
 
 impl fmt::Display for MsgError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            MsgError::Scenario(c) => write!(f, "unknown scenario code {c}"),
-            MsgError::NeighbourCount(n) => {
-                write!(f, "{n} neighbours claimed, at most {NEIGHBOURS} fit")
+            MsgError::TooManyNeighbours(n) => {
+                write!(f, "{n} neighbours, at most {NEIGHBOURS} fit")
             }
             MsgError::Action(c) => write!(f, "unknown action code {c}"),
             MsgError::Rule(c) => write!(f, "unknown selection rule code {c}"),
@@ -63,6 +87,10 @@ impl fmt::Display for MsgError {
                 write!(f, "{n} predicted poses claimed, at most {PREDICTED} fit")
             }
             MsgError::Flag(field, v) => write!(f, "{field} is {v}, not 0 or 1"),
+            MsgError::Status(c) => write!(f, "unknown status code {c}"),
+            MsgError::Reason(c) => write!(f, "unknown refusal reason code {c}"),
+            MsgError::Field(c, i) => write!(f, "unknown field code {c} (index {i})"),
+            MsgError::Refused(r) => write!(f, "refused: {r}"),
         }
     }
 }
@@ -143,14 +171,19 @@ pub struct RoadMsg {
     pub length: f32,
 }
 
-/// One cycle's observation, controller → planner: [`Observation`] plus
-/// the controller's clock and the reward of the step that led here (the
-/// planner's `update` needs it, SPEC §6.3). 1 232 bytes.
+/// One cycle's observation, controller → planner: the controller's
+/// episode id, [`Observation`], the controller's clock and the reward of
+/// the step that led here (the planner's `update` needs it, SPEC §6.3).
+/// 1 200 bytes.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ctrail::ObservationMsg/1")]
+#[type_name("ctrail::ObservationMsg/2")]
 pub struct ObservationMsg {
-    /// Sequence number of the observation (the policy step).
+    /// The controller's episode: a new id starts a fresh planner, the
+    /// same id continues the episode's planner and trust.
+    pub episode: u64,
+    /// Sequence number of the observation within its episode (the policy
+    /// step); it never goes down within an episode.
     pub sequence: u64,
     /// When it was published, ns on the publisher's monotonic clock
     /// (meaningful to the publisher only: it measures plan ages with it).
@@ -172,28 +205,38 @@ pub struct ObservationMsg {
     pub ego: VehicleMsg,
     /// The other vehicles in view; entries past `neighbour_count` are zeros.
     pub neighbours: [VehicleMsg; NEIGHBOURS],
-    /// Explicit tail padding, written as zeros.
-    pub reserved_tail: u32,
 }
 
 impl ObservationMsg {
-    /// The message of `observation`, stamped `timestamp_ns` on the
-    /// publisher's clock, with the reward of the step that led to it.
-    #[must_use]
-    pub fn new(observation: &Observation, timestamp_ns: u64, reward: Option<f32>) -> Self {
+    /// The message of `observation` in `episode`, stamped `timestamp_ns`
+    /// on the publisher's clock, with the reward of the step that led to
+    /// it.
+    ///
+    /// # Errors
+    /// More neighbours than [`NEIGHBOURS`].
+    pub fn new(
+        episode: u64,
+        observation: &Observation,
+        timestamp_ns: u64,
+        reward: Option<f32>,
+    ) -> Result<Self, MsgError> {
+        let count = observation.neighbours.len();
+        if count > NEIGHBOURS {
+            return Err(MsgError::TooManyNeighbours(count));
+        }
         let mut neighbours = [VehicleMsg::default(); NEIGHBOURS];
         for (slot, n) in neighbours.iter_mut().zip(&observation.neighbours) {
             *slot = VehicleMsg::from(n);
         }
         let road = &observation.road;
-        ObservationMsg {
+        Ok(ObservationMsg {
+            episode,
             sequence: observation.sequence,
             timestamp_ns,
             time: observation.time,
             reward: reward.unwrap_or(0.0),
             has_reward: u8::from(reward.is_some()),
-            // An `Observation<NEIGHBOURS>` holds at most 32 entries.
-            neighbour_count: u8::try_from(observation.neighbours.len()).unwrap_or(u8::MAX),
+            neighbour_count: u8::try_from(count).map_err(|_| MsgError::TooManyNeighbours(count))?,
             reserved: [0; 2],
             road: RoadMsg {
                 scenario: scenario_code(road.scenario),
@@ -204,31 +247,49 @@ impl ObservationMsg {
             },
             ego: VehicleMsg::from(&observation.ego),
             neighbours,
-            reserved_tail: 0,
-        }
+        })
     }
 
-    /// The core's observation these bytes describe.
+    /// The core's observation these bytes describe, and the reward of the
+    /// step that led to it (`None` at the first observation of an
+    /// episode). What the message's layout alone decides is checked here:
+    /// codes, counts, flags, reserved bytes and the reward; whether the
+    /// observation describes a world the planner can plan in is the
+    /// planner's to say.
     ///
     /// # Errors
-    /// An unknown scenario code or more neighbours than fit.
-    pub fn observation(&self) -> Result<Observation, MsgError> {
-        let scenario = Scenario::ALL
-            .get(usize::from(self.road.scenario))
-            .copied()
-            .ok_or(MsgError::Scenario(self.road.scenario))?;
-        let count = usize::from(self.neighbour_count);
-        let valid = self
-            .neighbours
-            .get(..count)
-            .ok_or(MsgError::NeighbourCount(self.neighbour_count))?;
+    /// The [`Refusal`] naming the first field that is wrong.
+    pub fn read(&self) -> Result<(Observation, Option<f32>), Refusal> {
+        let refuse = |reason, field| Err(Refusal::new(reason, field));
+        if self.reserved != [0; 2] {
+            return refuse(Reason::ReservedNotZero, Field::Reserved);
+        }
+        if self.road.reserved != [0; 2] {
+            return refuse(Reason::ReservedNotZero, Field::RoadReserved);
+        }
+        let Some(scenario) = Scenario::ALL.get(usize::from(self.road.scenario)).copied() else {
+            return refuse(Reason::UnknownCode, Field::RoadScenario);
+        };
+        let Some(valid) = self.neighbours.get(..usize::from(self.neighbour_count)) else {
+            return refuse(Reason::OverCapacity, Field::NeighbourCount);
+        };
+        let reward = match self.has_reward {
+            0 => None,
+            1 if !self.reward.is_finite() => return refuse(Reason::NotFinite, Field::Reward),
+            1 if !(0.0..=1.0).contains(&self.reward) => {
+                return refuse(Reason::OutOfRange, Field::Reward);
+            }
+            1 => Some(self.reward),
+            _ => return refuse(Reason::NotAFlag, Field::HasReward),
+        };
         let mut neighbours = heapless::Vec::new();
         for n in valid {
-            neighbours
-                .push(VehicleObservation::from(n))
-                .map_err(|_| MsgError::NeighbourCount(self.neighbour_count))?;
+            // NEIGHBOURS < the observation's capacity: never refused.
+            if neighbours.push(VehicleObservation::from(n)).is_err() {
+                return refuse(Reason::OverCapacity, Field::NeighbourCount);
+            }
         }
-        Ok(Observation {
+        let observation = Observation {
             sequence: self.sequence,
             time: self.time,
             road: RoadObservation {
@@ -239,24 +300,19 @@ impl ObservationMsg {
             },
             ego: VehicleObservation::from(&self.ego),
             neighbours,
-        })
+        };
+        Ok((observation, reward))
     }
 
-    /// The reward of the step that led here (`None` at the first
-    /// observation of an episode).
-    ///
-    /// # Errors
-    /// `has_reward` is neither 0 nor 1.
-    pub fn previous_reward(&self) -> Result<Option<f32>, MsgError> {
-        Ok(flag("has_reward", self.has_reward)?.then_some(self.reward))
-    }
-}
-
-impl TryFrom<&ObservationMsg> for Observation {
-    type Error = MsgError;
-
-    fn try_from(msg: &ObservationMsg) -> Result<Self, MsgError> {
-        msg.observation()
+    /// Whether `other` is this observation sent again: the same episode,
+    /// sequence and contents, whatever its timestamp (a controller may
+    /// stamp a re-send anew).
+    #[must_use]
+    pub fn same_as(&self, other: &ObservationMsg) -> bool {
+        ObservationMsg {
+            timestamp_ns: other.timestamp_ns,
+            ..*self
+        } == *other
     }
 }
 
@@ -292,23 +348,38 @@ pub struct PoseMsg {
     pub heading: f32,
 }
 
-/// The plan for one observation, planner → controller: every field of the
-/// core's [`Plan`] plus the publisher's sequence, the planning time and
-/// whether the LLM missed its deadline. 216 bytes.
+/// The answer to one observation, planner → controller: its episode and
+/// sequence, a [`Status`] (planned, resent or refused with its reason and
+/// field) and, unless refused, every field of the core's [`Plan`] plus
+/// the planning time and whether the LLM missed its deadline. 224 bytes.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ctrail::PlanMsg/1")]
+#[type_name("ctrail::PlanMsg/2")]
 pub struct PlanMsg {
-    /// Plans published by this planner process, counting from 0.
+    /// The episode of the observation it answers.
+    pub episode: u64,
+    /// Answers made by this planner process, counting from 0 (a resent
+    /// plan keeps its number).
     pub sequence: u64,
     /// Sequence number of the observation it answers.
     pub observation: u64,
-    /// The planner's cycle (plans made since the planner started).
+    /// Plans made in this episode before this one (the planner's cycle).
     pub cycle: u64,
-    /// From the observation's receipt to the plan's publication, ns.
+    /// From the observation's receipt to the answer's publication, ns.
     pub planning_time_ns: u64,
-    /// The meta-action to execute (SPEC §1 index).
+    /// 0 planned, 1 resent, 2 refused.
+    pub status: u8,
+    /// Refused: the field of the observation message it is about
+    /// ([`Field`] code; 0 otherwise).
+    pub field: u8,
+    /// Refused: the neighbour's index when `field` is a neighbour's (0
+    /// otherwise).
+    pub index: u8,
+    /// The meta-action to execute (SPEC §1 index); IDLE (1) in a refusal,
+    /// which carries no plan.
     pub action: u8,
+    /// Refused: why ([`Reason`] code; 0 otherwise).
+    pub reason: u16,
     /// The search's rule: 0 trust-aware PUCT, 1 UCB1.
     pub rule: u8,
     /// Why the search degraded to UCB1 (SPEC §8): 0 not degraded,
@@ -319,7 +390,7 @@ pub struct PlanMsg {
     /// 1 when the LLM's answers were not in by the deadline.
     pub deadline_missed: u8,
     /// Explicit padding, written as zeros.
-    pub reserved: [u8; 3],
+    pub reserved: [u8; 2],
     /// `C_t` the search used.
     pub c_t: f32,
     /// Expansions the full arena refused.
@@ -332,15 +403,19 @@ pub struct PlanMsg {
     pub root: [RootMsg; Action::COUNT],
     /// Predicted ego poses along the principal variation.
     pub predicted: [PoseMsg; PREDICTED],
-    /// Explicit tail padding, written as zeros.
-    pub reserved_tail: u32,
 }
 
 impl PlanMsg {
-    /// The message of `plan`, the planner's `sequence`-th, made in
-    /// `planning_time`.
+    /// The message of `plan` for an observation of `episode`: the
+    /// planner's `sequence`-th answer, made in `planning_time`.
     #[must_use]
-    pub fn new(plan: &Plan, sequence: u64, planning_time: Duration, deadline_missed: bool) -> Self {
+    pub fn planned(
+        episode: u64,
+        plan: &Plan,
+        sequence: u64,
+        planning_time: Duration,
+        deadline_missed: bool,
+    ) -> Self {
         let mut predicted = [PoseMsg::default(); PREDICTED];
         for (slot, p) in predicted.iter_mut().zip(&plan.predicted) {
             *slot = PoseMsg {
@@ -353,11 +428,16 @@ impl PlanMsg {
             };
         }
         PlanMsg {
+            episode,
             sequence,
             observation: plan.observation,
             cycle: plan.cycle,
-            planning_time_ns: u64::try_from(planning_time.as_nanos()).unwrap_or(u64::MAX),
+            planning_time_ns: nanos(planning_time),
+            status: Status::Planned.code(),
+            field: 0,
+            index: 0,
             action: action_code(plan.action),
+            reason: 0,
             rule: match plan.rule {
                 SelectionRule::TrustPuct => 0,
                 SelectionRule::Ucb1 => 1,
@@ -371,7 +451,7 @@ impl PlanMsg {
             // A plan holds at most PREDICTED (5) poses.
             predicted_count: u8::try_from(plan.predicted.len()).unwrap_or(u8::MAX),
             deadline_missed: u8::from(deadline_missed),
-            reserved: [0; 3],
+            reserved: [0; 2],
             c_t: plan.c_t,
             refused_expansions: plan.refused_expansions,
             simulations: plan.simulations,
@@ -382,16 +462,87 @@ impl PlanMsg {
                 prior: r.prior,
             }),
             predicted,
-            reserved_tail: 0,
+        }
+    }
+
+    /// The refusal of observation `observation` of `episode`, the
+    /// planner's `sequence`-th answer, after `cycle` plans in the episode:
+    /// no plan, the action IDLE, every plan field zero.
+    #[must_use]
+    pub fn refused(
+        episode: u64,
+        observation: u64,
+        sequence: u64,
+        cycle: u64,
+        refusal: Refusal,
+        planning_time: Duration,
+    ) -> Self {
+        let (field, index) = refusal.field.code();
+        PlanMsg {
+            episode,
+            sequence,
+            observation,
+            cycle,
+            planning_time_ns: nanos(planning_time),
+            status: Status::Refused(refusal).code(),
+            field,
+            index,
+            action: action_code(Action::Idle),
+            reason: refusal.reason.code(),
+            rule: 0,
+            degraded: 0,
+            predicted_count: 0,
+            deadline_missed: 0,
+            reserved: [0; 2],
+            c_t: 0.0,
+            refused_expansions: 0,
+            simulations: 0,
+            prior: [0.0; Action::COUNT],
+            root: [RootMsg::default(); Action::COUNT],
+            predicted: [PoseMsg::default(); PREDICTED],
+        }
+    }
+
+    /// This answer, marked as sent again for the same observation.
+    #[must_use]
+    pub fn resent(self) -> Self {
+        if self.status == Status::Planned.code() {
+            PlanMsg {
+                status: Status::Resent.code(),
+                ..self
+            }
+        } else {
+            self
+        }
+    }
+
+    /// How the observation was answered.
+    ///
+    /// # Errors
+    /// An unknown status, reason or field code.
+    pub fn status(&self) -> Result<Status, MsgError> {
+        match self.status {
+            0 => Ok(Status::Planned),
+            1 => Ok(Status::Resent),
+            2 => {
+                let reason = Reason::from_code(self.reason).ok_or(MsgError::Reason(self.reason))?;
+                let field = Field::from_code(self.field, self.index)
+                    .ok_or(MsgError::Field(self.field, self.index))?;
+                Ok(Status::Refused(Refusal { reason, field }))
+            }
+            c => Err(MsgError::Status(c)),
         }
     }
 
     /// The core's plan these bytes describe.
     ///
     /// # Errors
-    /// An unknown action, rule or degradation code, or more predicted
-    /// poses than fit.
+    /// A refusal ([`MsgError::Refused`]); an unknown status, action, rule
+    /// or degradation code; more predicted poses than fit.
     pub fn plan(&self) -> Result<Plan, MsgError> {
+        if let Status::Refused(r) = self.status()? {
+            return Err(MsgError::Refused(r));
+        }
         let count = usize::from(self.predicted_count);
         let valid = self
             .predicted
@@ -444,8 +595,11 @@ impl PlanMsg {
     /// The action alone, for a controller that needs nothing else.
     ///
     /// # Errors
-    /// An unknown action code.
+    /// A refusal, or an unknown status or action code.
     pub fn action(&self) -> Result<Action, MsgError> {
+        if let Status::Refused(r) = self.status()? {
+            return Err(MsgError::Refused(r));
+        }
         action_of(self.action)
     }
 
@@ -472,7 +626,9 @@ impl TryFrom<&PlanMsg> for Plan {
     }
 }
 
-fn scenario_code(s: Scenario) -> u8 {
+/// The wire code of `s`: its index in [`Scenario::ALL`].
+#[must_use]
+pub fn scenario_code(s: Scenario) -> u8 {
     match s {
         Scenario::Highway => 0,
         Scenario::Merge => 1,
@@ -498,10 +654,15 @@ fn flag(field: &'static str, v: u8) -> Result<bool, MsgError> {
     }
 }
 
+fn nanos(d: Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use core::mem::{offset_of, size_of};
+    use crate::status::VehicleField;
+    use core::mem::{align_of, offset_of, size_of};
 
     /// Bit-for-bit equality: postcard writes floats as their bits, so NaN
     /// payloads and signed zeros count.
@@ -526,6 +687,8 @@ mod tests {
         }
     }
 
+    /// An observation full of edge values: the message carries numbers,
+    /// it does not judge them.
     fn observation(neighbours: usize) -> Observation {
         let edges = [
             0.0,
@@ -561,37 +724,58 @@ mod tests {
     }
 
     #[test]
+    fn the_message_holds_what_the_planner_world_holds_beside_the_ego() {
+        assert_eq!(NEIGHBOURS, 31);
+        let full = observation(NEIGHBOURS);
+        assert!(ObservationMsg::new(7, &full, 0, None).is_ok());
+        let over = observation(NEIGHBOURS + 1);
+        assert_eq!(
+            ObservationMsg::new(7, &over, 0, None),
+            Err(MsgError::TooManyNeighbours(32))
+        );
+    }
+
+    #[test]
     fn layouts_are_pinned() {
         assert_eq!(size_of::<VehicleMsg>(), 36);
         assert_eq!(size_of::<RoadMsg>(), 12);
-        assert_eq!(size_of::<ObservationMsg>(), 1232);
-        assert_eq!(offset_of!(ObservationMsg, sequence), 0);
-        assert_eq!(offset_of!(ObservationMsg, timestamp_ns), 8);
-        assert_eq!(offset_of!(ObservationMsg, time), 16);
-        assert_eq!(offset_of!(ObservationMsg, reward), 20);
-        assert_eq!(offset_of!(ObservationMsg, has_reward), 24);
-        assert_eq!(offset_of!(ObservationMsg, neighbour_count), 25);
-        assert_eq!(offset_of!(ObservationMsg, road), 28);
-        assert_eq!(offset_of!(ObservationMsg, ego), 40);
-        assert_eq!(offset_of!(ObservationMsg, neighbours), 76);
-        assert_eq!(offset_of!(ObservationMsg, reserved_tail), 1228);
+        assert_eq!(size_of::<ObservationMsg>(), 1200);
+        assert_eq!(align_of::<ObservationMsg>(), 8);
+        assert_eq!(offset_of!(ObservationMsg, episode), 0);
+        assert_eq!(offset_of!(ObservationMsg, sequence), 8);
+        assert_eq!(offset_of!(ObservationMsg, timestamp_ns), 16);
+        assert_eq!(offset_of!(ObservationMsg, time), 24);
+        assert_eq!(offset_of!(ObservationMsg, reward), 28);
+        assert_eq!(offset_of!(ObservationMsg, has_reward), 32);
+        assert_eq!(offset_of!(ObservationMsg, neighbour_count), 33);
+        assert_eq!(offset_of!(ObservationMsg, reserved), 34);
+        assert_eq!(offset_of!(ObservationMsg, road), 36);
+        assert_eq!(offset_of!(ObservationMsg, ego), 48);
+        assert_eq!(offset_of!(ObservationMsg, neighbours), 84);
         assert_eq!(offset_of!(VehicleMsg, x), 12);
         assert_eq!(offset_of!(VehicleMsg, target_speed), 32);
         assert_eq!(offset_of!(RoadMsg, speed_limit), 4);
 
         assert_eq!(size_of::<RootMsg>(), 12);
         assert_eq!(size_of::<PoseMsg>(), 16);
-        assert_eq!(size_of::<PlanMsg>(), 216);
-        assert_eq!(offset_of!(PlanMsg, observation), 8);
-        assert_eq!(offset_of!(PlanMsg, cycle), 16);
-        assert_eq!(offset_of!(PlanMsg, planning_time_ns), 24);
-        assert_eq!(offset_of!(PlanMsg, action), 32);
-        assert_eq!(offset_of!(PlanMsg, deadline_missed), 36);
-        assert_eq!(offset_of!(PlanMsg, c_t), 40);
-        assert_eq!(offset_of!(PlanMsg, prior), 52);
-        assert_eq!(offset_of!(PlanMsg, root), 72);
-        assert_eq!(offset_of!(PlanMsg, predicted), 132);
-        assert_eq!(offset_of!(PlanMsg, reserved_tail), 212);
+        assert_eq!(size_of::<PlanMsg>(), 224);
+        assert_eq!(align_of::<PlanMsg>(), 8);
+        assert_eq!(offset_of!(PlanMsg, episode), 0);
+        assert_eq!(offset_of!(PlanMsg, sequence), 8);
+        assert_eq!(offset_of!(PlanMsg, observation), 16);
+        assert_eq!(offset_of!(PlanMsg, cycle), 24);
+        assert_eq!(offset_of!(PlanMsg, planning_time_ns), 32);
+        assert_eq!(offset_of!(PlanMsg, status), 40);
+        assert_eq!(offset_of!(PlanMsg, field), 41);
+        assert_eq!(offset_of!(PlanMsg, index), 42);
+        assert_eq!(offset_of!(PlanMsg, action), 43);
+        assert_eq!(offset_of!(PlanMsg, reason), 44);
+        assert_eq!(offset_of!(PlanMsg, rule), 46);
+        assert_eq!(offset_of!(PlanMsg, deadline_missed), 49);
+        assert_eq!(offset_of!(PlanMsg, c_t), 52);
+        assert_eq!(offset_of!(PlanMsg, prior), 64);
+        assert_eq!(offset_of!(PlanMsg, root), 84);
+        assert_eq!(offset_of!(PlanMsg, predicted), 144);
         assert_eq!(offset_of!(PoseMsg, x), 4);
     }
 
@@ -599,42 +783,88 @@ mod tests {
     fn observations_round_trip_bit_for_bit() {
         for n in [0, 1, 7, NEIGHBOURS] {
             let obs = observation(n);
-            for reward in [None, Some(0.0), Some(1.0), Some(f32::NAN)] {
-                let msg = ObservationMsg::new(&obs, u64::MAX - 3, reward);
+            for reward in [None, Some(0.0), Some(1.0), Some(0.25)] {
+                let msg = ObservationMsg::new(u64::MAX, &obs, u64::MAX - 3, reward).unwrap();
                 assert_eq!(usize::from(msg.neighbour_count), n);
-                let back = Observation::try_from(&msg).unwrap();
+                let (back, r) = msg.read().unwrap();
                 assert!(same_bits(&back, &obs), "{n} neighbours");
-                let r = msg.previous_reward().unwrap();
                 assert_eq!(r.map(f32::to_bits), reward.map(f32::to_bits));
-                assert_eq!(msg.timestamp_ns, u64::MAX - 3);
+                assert_eq!((msg.episode, msg.timestamp_ns), (u64::MAX, u64::MAX - 3));
             }
         }
         for scenario in Scenario::ALL {
             let mut obs = observation(2);
             obs.road.scenario = scenario;
-            let msg = ObservationMsg::new(&obs, 0, None);
-            assert_eq!(msg.observation().unwrap().road.scenario, scenario);
+            let msg = ObservationMsg::new(0, &obs, 0, None).unwrap();
+            assert_eq!(msg.read().unwrap().0.road.scenario, scenario);
         }
     }
 
     #[test]
-    fn invalid_observation_bytes_are_typed_errors() {
-        let good = ObservationMsg::new(&observation(3), 0, Some(0.5));
-        let mut m = good;
-        m.road.scenario = 4;
-        assert_eq!(m.observation(), Err(MsgError::Scenario(4)));
-        for n in [33u8, 200, u8::MAX] {
+    fn bad_observation_bytes_are_refusals_naming_the_field() {
+        let good = ObservationMsg::new(1, &observation(3), 0, Some(0.5)).unwrap();
+        type Spoil = fn(&mut ObservationMsg);
+        let cases: [(Spoil, Reason, Field); 10] = [
+            (
+                |m| m.road.scenario = 4,
+                Reason::UnknownCode,
+                Field::RoadScenario,
+            ),
+            (
+                |m| m.neighbour_count = 32,
+                Reason::OverCapacity,
+                Field::NeighbourCount,
+            ),
+            (
+                |m| m.neighbour_count = u8::MAX,
+                Reason::OverCapacity,
+                Field::NeighbourCount,
+            ),
+            (|m| m.has_reward = 2, Reason::NotAFlag, Field::HasReward),
+            (|m| m.reward = f32::NAN, Reason::NotFinite, Field::Reward),
+            (
+                |m| m.reward = f32::NEG_INFINITY,
+                Reason::NotFinite,
+                Field::Reward,
+            ),
+            (|m| m.reward = 1.5, Reason::OutOfRange, Field::Reward),
+            (|m| m.reward = -0.1, Reason::OutOfRange, Field::Reward),
+            (
+                |m| m.reserved[1] = 1,
+                Reason::ReservedNotZero,
+                Field::Reserved,
+            ),
+            (
+                |m| m.road.reserved[0] = 7,
+                Reason::ReservedNotZero,
+                Field::RoadReserved,
+            ),
+        ];
+        for (spoil, reason, field) in cases {
             let mut m = good;
-            m.neighbour_count = n;
-            assert_eq!(m.observation(), Err(MsgError::NeighbourCount(n)));
+            spoil(&mut m);
+            assert_eq!(m.read(), Err(Refusal::new(reason, field)));
         }
+        // Without a reward, the reward's bytes are not read.
         let mut m = good;
-        m.has_reward = 2;
-        assert_eq!(m.previous_reward(), Err(MsgError::Flag("has_reward", 2)));
-        assert_eq!(
-            MsgError::NeighbourCount(40).to_string(),
-            "40 neighbours claimed, at most 32 fit"
-        );
+        m.has_reward = 0;
+        m.reward = f32::NAN;
+        assert_eq!(m.read().unwrap().1, None);
+    }
+
+    #[test]
+    fn a_re_sent_observation_is_the_same_whatever_its_timestamp() {
+        let a = ObservationMsg::new(5, &observation(2), 10, None).unwrap();
+        let b = ObservationMsg {
+            timestamp_ns: 99,
+            ..a
+        };
+        assert!(a.same_as(&b));
+        let other_episode = ObservationMsg { episode: 6, ..a };
+        assert!(!a.same_as(&other_episode));
+        let mut moved = a;
+        moved.ego.x += 1.0;
+        assert!(!a.same_as(&moved));
     }
 
     fn plan(predicted: usize) -> Plan {
@@ -695,25 +925,43 @@ mod tests {
                 p.degraded = degraded;
                 for action in Action::ALL {
                     p.action = action;
-                    let msg = PlanMsg::new(&p, 9, Duration::from_micros(1500), n % 2 == 1);
+                    let msg = PlanMsg::planned(3, &p, 9, Duration::from_micros(1500), n % 2 == 1);
+                    assert_eq!(msg.status(), Ok(Status::Planned));
                     let back = Plan::try_from(&msg).unwrap();
                     assert!(same_bits(&back, &p));
                     assert_eq!(msg.action().unwrap(), action);
-                    assert_eq!(msg.sequence, 9);
+                    assert_eq!((msg.episode, msg.sequence), (3, 9));
                     assert_eq!(msg.planning_time(), Duration::from_micros(1500));
                     assert_eq!(msg.llm_deadline_missed().unwrap(), n % 2 == 1);
+                    let again = msg.resent();
+                    assert_eq!(again.status(), Ok(Status::Resent));
+                    assert!(same_bits(&again.plan().unwrap(), &p));
                 }
             }
         }
-        let forever = PlanMsg::new(&plan(0), 0, Duration::MAX, false);
+        let forever = PlanMsg::planned(0, &plan(0), 0, Duration::MAX, false);
         assert_eq!(forever.planning_time_ns, u64::MAX);
     }
 
     #[test]
+    fn a_refusal_carries_its_reason_and_field_and_no_plan() {
+        let refusal = Refusal::new(Reason::NotFinite, Field::Neighbour(30, VehicleField::Speed));
+        let msg = PlanMsg::refused(8, 4, 2, 1, refusal, Duration::from_micros(3));
+        assert_eq!(msg.status(), Ok(Status::Refused(refusal)));
+        assert_eq!((msg.episode, msg.observation, msg.sequence), (8, 4, 2));
+        assert_eq!((msg.field, msg.index, msg.reason), (54, 30, 5));
+        assert_eq!(msg.action, Action::Idle as u8);
+        assert_eq!(msg.plan(), Err(MsgError::Refused(refusal)));
+        assert_eq!(msg.action(), Err(MsgError::Refused(refusal)));
+        // A refusal stays one when sent again.
+        assert_eq!(msg.resent(), msg);
+    }
+
+    #[test]
     fn invalid_plan_bytes_are_typed_errors() {
-        let good = PlanMsg::new(&plan(3), 1, Duration::ZERO, false);
+        let good = PlanMsg::planned(0, &plan(3), 1, Duration::ZERO, false);
         type Spoil = fn(&mut PlanMsg);
-        let cases: [(Spoil, MsgError); 7] = [
+        let cases: [(Spoil, MsgError); 10] = [
             (|m| m.action = 5, MsgError::Action(5)),
             (|m| m.rule = 2, MsgError::Rule(2)),
             (|m| m.degraded = 4, MsgError::Degradation(4)),
@@ -724,6 +972,22 @@ mod tests {
             ),
             (|m| m.predicted[1].action = 9, MsgError::Action(9)),
             (|m| m.predicted[0].in_tree = 3, MsgError::Flag("in_tree", 3)),
+            (|m| m.status = 3, MsgError::Status(3)),
+            (
+                |m| {
+                    m.status = 2;
+                    m.reason = 99;
+                },
+                MsgError::Reason(99),
+            ),
+            (
+                |m| {
+                    m.status = 2;
+                    m.reason = 1;
+                    m.field = 200;
+                },
+                MsgError::Field(200, 0),
+            ),
         ];
         for (spoil, expected) in cases {
             let mut m = good;

@@ -1,11 +1,11 @@
-//! Whatever bytes a peer writes into a message's code and count fields,
-//! reading it back is a value or a typed error, never a panic; and a
-//! valid value read back writes the same message again.
+//! Whatever bytes a peer writes into a message's code, count and flag
+//! fields, reading it back is a value or a typed refusal or error, never a
+//! panic; and a valid value read back writes the same message again.
 
 use ctrail_core::observation::Observation;
 use ctrail_core::planner::Plan;
 use ctrail_ipc::msg::{NEIGHBOURS, PREDICTED};
-use ctrail_ipc::{MsgError, ObservationMsg, PlanMsg};
+use ctrail_ipc::{Field, ObservationMsg, PlanMsg, Reason, Refusal};
 use proptest::prelude::*;
 use std::time::Duration;
 
@@ -23,39 +23,53 @@ fn plan_template() -> PlanMsg {
         refused_expansions: 0,
         simulations: 3,
     };
-    PlanMsg::new(&plan, 4, Duration::from_nanos(5), false)
+    PlanMsg::planned(9, &plan, 4, Duration::from_nanos(5), false)
 }
 
 proptest! {
     #[test]
-    fn any_observation_codes_read_as_a_value_or_a_typed_error(
+    fn any_observation_codes_read_as_a_value_or_a_typed_refusal(
         scenario: u8, lanes: u8, count: u8, has_reward: u8, reward: f32, x: f32,
+        reserved: u8,
     ) {
-        let mut m = ObservationMsg::new(&Observation::default(), 7, None);
+        let mut m = ObservationMsg::new(3, &Observation::default(), 7, None).unwrap();
         m.road.scenario = scenario;
         m.road.lanes = lanes;
         m.neighbour_count = count;
         m.has_reward = has_reward;
         m.reward = reward;
         m.ego.x = x;
-        match m.observation() {
-            Ok(o) => {
-                prop_assert!(usize::from(count) <= NEIGHBOURS && scenario < 4);
-                let again = ObservationMsg::new(&o, m.timestamp_ns, m.previous_reward().ok().flatten());
+        m.reserved[0] = reserved;
+        let reward_ok = has_reward == 0 || (has_reward == 1 && (0.0..=1.0).contains(&reward));
+        let valid = usize::from(count) <= NEIGHBOURS && scenario < 4 && reward_ok && reserved == 0;
+        match m.read() {
+            Ok((o, r)) => {
+                prop_assert!(valid);
+                let again = ObservationMsg::new(m.episode, &o, m.timestamp_ns, r).unwrap();
                 prop_assert_eq!(again.neighbour_count, count);
                 prop_assert_eq!(again.road.scenario, scenario);
                 prop_assert_eq!(again.ego.x.to_bits(), x.to_bits());
+                prop_assert!(again.same_as(&m) || has_reward == 0);
             }
-            Err(MsgError::Scenario(s)) => prop_assert_eq!(s, scenario),
-            Err(MsgError::NeighbourCount(n)) => prop_assert_eq!(n, count),
-            Err(e) => prop_assert!(false, "unexpected {e}"),
+            Err(Refusal { reason, field }) => {
+                prop_assert!(!valid);
+                let expected = match field {
+                    Field::Reserved => reserved != 0,
+                    Field::RoadScenario => scenario >= 4 && reason == Reason::UnknownCode,
+                    Field::NeighbourCount => usize::from(count) > NEIGHBOURS,
+                    Field::HasReward => has_reward > 1,
+                    Field::Reward => has_reward == 1 && !reward_ok,
+                    _ => false,
+                };
+                prop_assert!(expected, "{reason:?} about {field}");
+            }
         }
-        prop_assert_eq!(m.previous_reward().is_ok(), has_reward <= 1);
     }
 
     #[test]
     fn any_plan_codes_read_as_a_value_or_a_typed_error(
         action: u8, rule: u8, degraded: u8, count: u8, pose_action: u8, in_tree: u8, missed: u8,
+        status: u8, reason: u16, field: u8, index: u8,
     ) {
         let mut m = plan_template();
         m.action = action;
@@ -67,7 +81,16 @@ proptest! {
             p.in_tree = in_tree;
         }
         m.deadline_missed = missed;
-        let valid = action < 5
+        m.status = status;
+        m.reason = reason;
+        m.field = field;
+        m.index = index;
+        let valid_status = status < 2
+            || (status == 2 && Reason::from_code(reason).is_some()
+                && Field::from_code(field, index).is_some());
+        prop_assert_eq!(m.status().is_ok(), valid_status);
+        let valid = status < 2
+            && action < 5
             && rule < 2
             && degraded < 4
             && usize::from(count) <= PREDICTED
@@ -75,7 +98,7 @@ proptest! {
         match m.plan() {
             Ok(p) => {
                 prop_assert!(valid);
-                let again = PlanMsg::new(&p, m.sequence, m.planning_time(), missed == 1);
+                let again = PlanMsg::planned(m.episode, &p, m.sequence, m.planning_time(), missed == 1);
                 prop_assert_eq!(again.action, action);
                 prop_assert_eq!(again.predicted_count, count);
             }

@@ -115,6 +115,17 @@ pub struct StepOutcome {
     pub on_road: bool,
 }
 
+impl StepOutcome {
+    /// Whether the episode ends after this step (SPEC §9.1): the ego
+    /// crashed or left the road, or the scenario ended it (its goal, its
+    /// time). Every loop that drives an episode (in-process, a controller
+    /// over IPC) stops on this.
+    #[must_use]
+    pub const fn ends_episode(&self) -> bool {
+        self.terminated || self.truncated || self.crashed || !self.on_road
+    }
+}
+
 /// The world: road network, up to `N` vehicles (the ego among them), up
 /// to [`MAX_OBJECTS`] obstacles, the clock, and the scenario's reward rules.
 /// [`Clone::clone_from`] forks a world by copying only its occupied slots,

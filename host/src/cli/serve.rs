@@ -10,7 +10,7 @@ use ctrail_host::episode::{EpisodeConfig, WorldModelSource};
 use ctrail_host::llm::LlmBackend;
 use ctrail_host::llm::deadline::DeadlineBackend;
 use ctrail_host::serve::{ServeConfig, ServeEnd, ServeEvent, serve};
-use ctrail_ipc::link::{OBSERVATION_SERVICE, PLAN_SERVICE};
+use ctrail_ipc::link::{OBSERVATION_SERVICE, PLAN_SERVICE, Poll};
 use ctrail_ipc::{IpcArgs, Link};
 use std::io::Write;
 use std::time::Duration;
@@ -28,9 +28,11 @@ pub struct ServeArgs {
     /// Where the processes meet.
     #[command(flatten)]
     pub ipc: IpcArgs,
-    /// Sleep between looks for a new observation, ms.
-    #[arg(long, default_value_t = 1)]
-    pub poll_ms: u64,
+    /// How the loop waits between looks for a new observation: `busy`
+    /// (spin: microsecond round trips, one core kept busy) or `sleep:MS`
+    /// (an answer waits up to MS ms, plus the scheduler's wake-up).
+    #[arg(long, default_value_t = Poll::default())]
+    pub poll: Poll,
     /// Exit (code 0) after this many seconds without a controller
     /// [default: wait for one forever].
     #[arg(long)]
@@ -58,7 +60,7 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
     };
     let config = ServeConfig {
         episode: episode.clone(),
-        poll: Duration::from_millis(args.poll_ms.max(1)),
+        poll: args.poll,
         housekeeping: Duration::from_millis(250),
         exit_when_idle,
     };
@@ -79,12 +81,13 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
     let mut llm = DeadlineBackend::spawn(recipe, deadline)?;
     let link = Link::open(&args.ipc, "ctrail-serve").map_err(|e| CliError(e.to_string()))?;
     say(&format!(
-        "ctrail serve: seed {}, M = {}, LLM {} (deadline {} ms), prefix {}",
+        "ctrail serve: seed {}, M = {}, LLM {} (deadline {} ms), prefix {}, poll {}",
         episode.seed,
         episode.samples,
         llm.name(),
         deadline.as_millis(),
         args.ipc.ipc_prefix,
+        args.poll,
     ));
     say(&format!(
         "ipc      removed stale resources of {} dead node(s); subscribed to {OBSERVATION_SERVICE}, publishing {PLAN_SERVICE}",
@@ -111,8 +114,8 @@ fn line(event: &ServeEvent<'_>) -> String {
         ServeEvent::RemovedDeadNodes(n) => {
             format!("ipc      removed stale resources of {n} dead node(s)")
         }
-        ServeEvent::NewEpisode(k) => {
-            format!("episode  starts at observation {k}: fresh planner")
+        ServeEvent::NewEpisode { episode, sequence } => {
+            format!("episode  {episode:016x} starts at observation {sequence}: fresh planner")
         }
         ServeEvent::Planned {
             cycle,
@@ -136,10 +139,23 @@ fn line(event: &ServeEvent<'_>) -> String {
             }
             text
         }
-        ServeEvent::Resent(k) => format!("resent   the plan for observation {k} (asked again)"),
-        ServeEvent::Skipped { sequence, why } => {
-            format!("skipped  observation {sequence}: {why}")
-        }
+        ServeEvent::Resent(msg) => format!(
+            "resent   plan {} for observation {} (asked again)",
+            msg.sequence, msg.observation
+        ),
+        ServeEvent::Refused {
+            msg,
+            refusal,
+            detail,
+        } => format!(
+            "refused  obs {:>4}  {} ({}, reason {} field {} index {}): {detail}",
+            msg.observation,
+            refusal,
+            refusal.reason.name(),
+            msg.reason,
+            msg.field,
+            msg.index,
+        ),
     }
 }
 
