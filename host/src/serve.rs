@@ -334,12 +334,8 @@ impl Server<'_> {
             Ok(read) => read,
             Err(refusal) => return Verdict::Refuse(refusal, refusal.to_string()),
         };
-        if !observation.is_finite() {
-            return refuse(
-                Reason::NotFinite,
-                Field::Whole,
-                "a number is NaN or infinite".into(),
-            );
+        if let Err(e) = observation.validate() {
+            return Verdict::Refuse(Refusal::from(e), e.to_string());
         }
         match EpisodeWorld::from_observation(&observation) {
             Ok(model) => Verdict::Plan(Box::new(Accepted {

@@ -16,7 +16,7 @@ use ctrail_host::serve::{ServeConfig, ServeEnd, ServeEvent, serve};
 use ctrail_host::synthetic::{SyntheticConfig, SyntheticLlm};
 use ctrail_ipc::link::{self, IpcArgs, Link, ObservationPublisher, PlanSubscriber, Poll};
 use ctrail_ipc::msg::NEIGHBOURS;
-use ctrail_ipc::{Field, ObservationMsg, PlanMsg, Reason, Refusal, Status};
+use ctrail_ipc::{Field, ObservationMsg, PlanMsg, Problem, Reason, Refusal, Status, VehicleField};
 use std::sync::{Arc, Mutex};
 use std::thread::{self, JoinHandle};
 use std::time::{Duration, Instant};
@@ -224,85 +224,101 @@ fn every_bad_observation_gets_a_typed_refusal_and_the_episode_keeps_its_planner(
     obs1.sequence = 1;
     let good1 = ObservationMsg::new(episode, &obs1, 0, Some(0.5)).unwrap();
     type Spoil = fn(&mut ObservationMsg);
-    let table: [(&str, Spoil, Reason, Field); 12] = [
+    let message = Refusal::new;
+    let invalid = |field, problem| Refusal {
+        reason: Reason::Invalid,
+        problem: Some(problem),
+        field,
+    };
+    let ego = Field::Ego;
+    let neighbour = Field::Neighbour;
+    let table: [(&str, Spoil, Refusal); 16] = [
         (
             "NaN in the ego",
             |m| m.ego.x = f32::NAN,
-            Reason::NotFinite,
-            Field::Whole,
+            invalid(ego(VehicleField::X), Problem::NonFinite),
         ),
         (
             "inf in the ego",
             |m| m.ego.speed = f32::INFINITY,
-            Reason::NotFinite,
-            Field::Whole,
+            invalid(ego(VehicleField::Speed), Problem::NonFinite),
         ),
         (
             "NaN in a neighbour",
             |m| m.neighbours[2].heading = f32::NAN,
-            Reason::NotFinite,
-            Field::Whole,
+            invalid(neighbour(2, VehicleField::Heading), Problem::NonFinite),
         ),
         (
             "-inf in a neighbour",
             |m| m.neighbours[0].y = f32::NEG_INFINITY,
-            Reason::NotFinite,
-            Field::Whole,
+            invalid(neighbour(0, VehicleField::Y), Problem::NonFinite),
+        ),
+        (
+            "a speed above its range",
+            |m| m.neighbours[1].speed = 1e30,
+            invalid(neighbour(1, VehicleField::Speed), Problem::AboveRange),
+        ),
+        (
+            "two vehicles with one id",
+            |m| m.neighbours[3].id = m.ego.id,
+            invalid(neighbour(3, VehicleField::Id), Problem::RepeatedId),
         ),
         (
             "neighbour count over capacity",
             |m| m.neighbour_count = 32,
-            Reason::OverCapacity,
-            Field::NeighbourCount,
+            message(Reason::OverCapacity, Field::NeighbourCount),
         ),
         (
             "unknown scenario code",
             |m| m.road.scenario = 7,
-            Reason::UnknownCode,
-            Field::RoadScenario,
+            message(Reason::UnknownCode, Field::RoadScenario),
         ),
         (
-            "unknown lane",
+            "a lane the road does not have",
             |m| m.ego.lane = 9,
-            Reason::WorldModel,
-            Field::Whole,
+            invalid(ego(VehicleField::Lane), Problem::AboveRange),
+        ),
+        (
+            "a negative lane",
+            |m| m.neighbours[4].target_lane = -1,
+            invalid(neighbour(4, VehicleField::TargetLane), Problem::BelowRange),
+        ),
+        (
+            "no lanes",
+            |m| m.road.lanes = 0,
+            invalid(Field::RoadLanes, Problem::BelowRange),
         ),
         (
             "has_reward neither 0 nor 1",
             |m| m.has_reward = 2,
-            Reason::NotAFlag,
-            Field::HasReward,
+            message(Reason::NotAFlag, Field::HasReward),
         ),
         (
             "NaN reward",
             |m| m.reward = f32::NAN,
-            Reason::NotFinite,
-            Field::Reward,
+            invalid(Field::Reward, Problem::NonFinite),
         ),
         (
             "reward over 1",
             |m| m.reward = 3.0,
-            Reason::OutOfRange,
-            Field::Reward,
+            invalid(Field::Reward, Problem::AboveRange),
         ),
         (
             "a reserved byte set",
             |m| m.reserved[0] = 0xFF,
-            Reason::ReservedNotZero,
-            Field::Reserved,
+            message(Reason::ReservedNotZero, Field::Reserved),
         ),
         (
             "a road reserved byte set",
             |m| m.road.reserved[1] = 1,
-            Reason::ReservedNotZero,
-            Field::RoadReserved,
+            message(Reason::ReservedNotZero, Field::RoadReserved),
         ),
     ];
-    for (what, spoil, reason, field) in table {
+    for (what, spoil, expected) in table {
         let mut m = good1;
         spoil(&mut m);
         let answer = h.ask(m);
-        assert_eq!(refusal_of(&answer), Refusal::new(reason, field), "{what}");
+        assert_eq!(refusal_of(&answer), expected, "{what}");
         assert_eq!(
             answer.plan(),
             Err(ctrail_ipc::MsgError::Refused(refusal_of(&answer)))

@@ -301,7 +301,7 @@ mod episode_tests {
         assert_eq!(t.offer(plan_of(4, 0)), Ok(Offer::Accepted));
         assert!(matches!(t.tick(t0), Some(TickEvent::Applied { .. })));
         t.published(1, t0);
-        let refusal = Refusal::new(Reason::NotFinite, Field::Whole);
+        let refusal = Refusal::new(Reason::ReservedNotZero, Field::Reserved);
         let no = PlanMsg::refused(4, 1, 55, 1, refusal, Duration::ZERO);
         assert_eq!(t.offer(no), Ok(Offer::Refused(refusal)));
         assert!(t.has_answer_to(1) && t.refused(1) && !t.refused(0));

@@ -23,4 +23,4 @@ pub mod status;
 
 pub use link::{IpcArgs, IpcError, Link, Stop};
 pub use msg::{MsgError, ObservationMsg, PlanMsg};
-pub use status::{Field, Reason, Refusal, Status, VehicleField};
+pub use status::{Field, Problem, Reason, Refusal, Status, VehicleField};

@@ -17,7 +17,7 @@
 //! its planner (and its trust) on it, and a controller takes only plans
 //! that carry its own.
 
-use crate::status::{Field, Reason, Refusal, Status};
+use crate::status::{Field, Problem, Reason, Refusal, Status};
 use core::fmt;
 use core::time::Duration;
 use ctrail_core::Action;
@@ -27,6 +27,7 @@ use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleOb
 use ctrail_core::planner::{Degradation, Plan};
 use ctrail_core::relation::Pose;
 use ctrail_core::sim::World;
+use ctrail_core::validate::validate_reward;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The world the planner behind `ctrail serve` rebuilds from each
@@ -67,7 +68,9 @@ pub enum MsgError {
     /// A status code outside 0 ..= 2.
     Status(u8),
     /// A refusal's reason code that no [`Reason`] has.
-    Reason(u16),
+    Reason(u8),
+    /// A refusal's problem code that no [`Problem`] has.
+    Problem(u8),
     /// A refusal's `(field, index)` that no [`Field`] has.
     Field(u8, u8),
     /// The message is a refusal, not a plan.
@@ -89,6 +92,7 @@ impl fmt::Display for MsgError {
             MsgError::Flag(field, v) => write!(f, "{field} is {v}, not 0 or 1"),
             MsgError::Status(c) => write!(f, "unknown status code {c}"),
             MsgError::Reason(c) => write!(f, "unknown refusal reason code {c}"),
+            MsgError::Problem(c) => write!(f, "unknown problem code {c}"),
             MsgError::Field(c, i) => write!(f, "unknown field code {c} (index {i})"),
             MsgError::Refused(r) => write!(f, "refused: {r}"),
         }
@@ -252,10 +256,10 @@ impl ObservationMsg {
 
     /// The core's observation these bytes describe, and the reward of the
     /// step that led to it (`None` at the first observation of an
-    /// episode). What the message's layout alone decides is checked here:
-    /// codes, counts, flags, reserved bytes and the reward; whether the
-    /// observation describes a world the planner can plan in is the
-    /// planner's to say.
+    /// episode). What the message's layout decides is checked here: codes,
+    /// counts, flags, reserved bytes, and the reward's range (the core's
+    /// `validate_reward`); the observation's own values are the core's to
+    /// judge (`Observation::validate`, which `ctrail serve` runs next).
     ///
     /// # Errors
     /// The [`Refusal`] naming the first field that is wrong.
@@ -275,11 +279,10 @@ impl ObservationMsg {
         };
         let reward = match self.has_reward {
             0 => None,
-            1 if !self.reward.is_finite() => return refuse(Reason::NotFinite, Field::Reward),
-            1 if !(0.0..=1.0).contains(&self.reward) => {
-                return refuse(Reason::OutOfRange, Field::Reward);
+            1 => {
+                validate_reward(self.reward)?;
+                Some(self.reward)
             }
-            1 => Some(self.reward),
             _ => return refuse(Reason::NotAFlag, Field::HasReward),
         };
         let mut neighbours = heapless::Vec::new();
@@ -369,6 +372,12 @@ pub struct PlanMsg {
     pub planning_time_ns: u64,
     /// 0 planned, 1 resent, 2 refused.
     pub status: u8,
+    /// Refused: why ([`Reason`] code; 0 otherwise).
+    pub reason: u8,
+    /// Refused for an invalid value: the core's [`Problem`] code (1 not
+    /// finite, 2 below its range, 3 above it, 4 a repeated id; 0
+    /// otherwise).
+    pub problem: u8,
     /// Refused: the field of the observation message it is about
     /// ([`Field`] code; 0 otherwise).
     pub field: u8,
@@ -378,8 +387,6 @@ pub struct PlanMsg {
     /// The meta-action to execute (SPEC §1 index); IDLE (1) in a refusal,
     /// which carries no plan.
     pub action: u8,
-    /// Refused: why ([`Reason`] code; 0 otherwise).
-    pub reason: u16,
     /// The search's rule: 0 trust-aware PUCT, 1 UCB1.
     pub rule: u8,
     /// Why the search degraded to UCB1 (SPEC §8): 0 not degraded,
@@ -434,10 +441,11 @@ impl PlanMsg {
             cycle: plan.cycle,
             planning_time_ns: nanos(planning_time),
             status: Status::Planned.code(),
+            reason: 0,
+            problem: 0,
             field: 0,
             index: 0,
             action: action_code(plan.action),
-            reason: 0,
             rule: match plan.rule {
                 SelectionRule::TrustPuct => 0,
                 SelectionRule::Ucb1 => 1,
@@ -485,10 +493,11 @@ impl PlanMsg {
             cycle,
             planning_time_ns: nanos(planning_time),
             status: Status::Refused(refusal).code(),
+            reason: refusal.reason.code(),
+            problem: refusal.problem.map_or(0, Problem::code),
             field,
             index,
             action: action_code(Action::Idle),
-            reason: refusal.reason.code(),
             rule: 0,
             degraded: 0,
             predicted_count: 0,
@@ -526,9 +535,17 @@ impl PlanMsg {
             1 => Ok(Status::Resent),
             2 => {
                 let reason = Reason::from_code(self.reason).ok_or(MsgError::Reason(self.reason))?;
+                let problem = match self.problem {
+                    0 => None,
+                    c => Some(Problem::from_code(c).ok_or(MsgError::Problem(c))?),
+                };
                 let field = Field::from_code(self.field, self.index)
                     .ok_or(MsgError::Field(self.field, self.index))?;
-                Ok(Status::Refused(Refusal { reason, field }))
+                Ok(Status::Refused(Refusal {
+                    reason,
+                    problem,
+                    field,
+                }))
             }
             c => Err(MsgError::Status(c)),
         }
@@ -766,10 +783,11 @@ mod tests {
         assert_eq!(offset_of!(PlanMsg, cycle), 24);
         assert_eq!(offset_of!(PlanMsg, planning_time_ns), 32);
         assert_eq!(offset_of!(PlanMsg, status), 40);
-        assert_eq!(offset_of!(PlanMsg, field), 41);
-        assert_eq!(offset_of!(PlanMsg, index), 42);
-        assert_eq!(offset_of!(PlanMsg, action), 43);
-        assert_eq!(offset_of!(PlanMsg, reason), 44);
+        assert_eq!(offset_of!(PlanMsg, reason), 41);
+        assert_eq!(offset_of!(PlanMsg, problem), 42);
+        assert_eq!(offset_of!(PlanMsg, field), 43);
+        assert_eq!(offset_of!(PlanMsg, index), 44);
+        assert_eq!(offset_of!(PlanMsg, action), 45);
         assert_eq!(offset_of!(PlanMsg, rule), 46);
         assert_eq!(offset_of!(PlanMsg, deadline_missed), 49);
         assert_eq!(offset_of!(PlanMsg, c_t), 52);
@@ -804,46 +822,49 @@ mod tests {
     fn bad_observation_bytes_are_refusals_naming_the_field() {
         let good = ObservationMsg::new(1, &observation(3), 0, Some(0.5)).unwrap();
         type Spoil = fn(&mut ObservationMsg);
-        let cases: [(Spoil, Reason, Field); 10] = [
+        let refused = Refusal::new;
+        let invalid = |problem| Refusal {
+            reason: Reason::Invalid,
+            problem: Some(problem),
+            field: Field::Reward,
+        };
+        let cases: [(Spoil, Refusal); 10] = [
             (
                 |m| m.road.scenario = 4,
-                Reason::UnknownCode,
-                Field::RoadScenario,
+                refused(Reason::UnknownCode, Field::RoadScenario),
             ),
             (
                 |m| m.neighbour_count = 32,
-                Reason::OverCapacity,
-                Field::NeighbourCount,
+                refused(Reason::OverCapacity, Field::NeighbourCount),
             ),
             (
                 |m| m.neighbour_count = u8::MAX,
-                Reason::OverCapacity,
-                Field::NeighbourCount,
+                refused(Reason::OverCapacity, Field::NeighbourCount),
             ),
-            (|m| m.has_reward = 2, Reason::NotAFlag, Field::HasReward),
-            (|m| m.reward = f32::NAN, Reason::NotFinite, Field::Reward),
+            (
+                |m| m.has_reward = 2,
+                refused(Reason::NotAFlag, Field::HasReward),
+            ),
+            (|m| m.reward = f32::NAN, invalid(Problem::NonFinite)),
             (
                 |m| m.reward = f32::NEG_INFINITY,
-                Reason::NotFinite,
-                Field::Reward,
+                invalid(Problem::NonFinite),
             ),
-            (|m| m.reward = 1.5, Reason::OutOfRange, Field::Reward),
-            (|m| m.reward = -0.1, Reason::OutOfRange, Field::Reward),
+            (|m| m.reward = 1.5, invalid(Problem::AboveRange)),
+            (|m| m.reward = -0.1, invalid(Problem::BelowRange)),
             (
                 |m| m.reserved[1] = 1,
-                Reason::ReservedNotZero,
-                Field::Reserved,
+                refused(Reason::ReservedNotZero, Field::Reserved),
             ),
             (
                 |m| m.road.reserved[0] = 7,
-                Reason::ReservedNotZero,
-                Field::RoadReserved,
+                refused(Reason::ReservedNotZero, Field::RoadReserved),
             ),
         ];
-        for (spoil, reason, field) in cases {
+        for (spoil, expected) in cases {
             let mut m = good;
             spoil(&mut m);
-            assert_eq!(m.read(), Err(Refusal::new(reason, field)));
+            assert_eq!(m.read(), Err(expected));
         }
         // Without a reward, the reward's bytes are not read.
         let mut m = good;
@@ -945,11 +966,19 @@ mod tests {
 
     #[test]
     fn a_refusal_carries_its_reason_and_field_and_no_plan() {
-        let refusal = Refusal::new(Reason::NotFinite, Field::Neighbour(30, VehicleField::Speed));
+        let refusal = Refusal {
+            reason: Reason::Invalid,
+            problem: Some(Problem::AboveRange),
+            field: Field::Neighbour(30, VehicleField::Speed),
+        };
         let msg = PlanMsg::refused(8, 4, 2, 1, refusal, Duration::from_micros(3));
         assert_eq!(msg.status(), Ok(Status::Refused(refusal)));
         assert_eq!((msg.episode, msg.observation, msg.sequence), (8, 4, 2));
-        assert_eq!((msg.field, msg.index, msg.reason), (54, 30, 5));
+        // neighbours[].speed is 48 + the core's code of speed (4).
+        assert_eq!(
+            (msg.reason, msg.problem, msg.field, msg.index),
+            (5, 3, 52, 30)
+        );
         assert_eq!(msg.action, Action::Idle as u8);
         assert_eq!(msg.plan(), Err(MsgError::Refused(refusal)));
         assert_eq!(msg.action(), Err(MsgError::Refused(refusal)));
@@ -961,7 +990,7 @@ mod tests {
     fn invalid_plan_bytes_are_typed_errors() {
         let good = PlanMsg::planned(0, &plan(3), 1, Duration::ZERO, false);
         type Spoil = fn(&mut PlanMsg);
-        let cases: [(Spoil, MsgError); 10] = [
+        let cases: [(Spoil, MsgError); 11] = [
             (|m| m.action = 5, MsgError::Action(5)),
             (|m| m.rule = 2, MsgError::Rule(2)),
             (|m| m.degraded = 4, MsgError::Degradation(4)),
@@ -987,6 +1016,14 @@ mod tests {
                     m.field = 200;
                 },
                 MsgError::Field(200, 0),
+            ),
+            (
+                |m| {
+                    m.status = 2;
+                    m.reason = 5;
+                    m.problem = 9;
+                },
+                MsgError::Problem(9),
             ),
         ];
         for (spoil, expected) in cases {

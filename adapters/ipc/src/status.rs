@@ -1,13 +1,16 @@
 //! What a [`PlanMsg`](crate::PlanMsg) says about the observation it
 //! answers: planned, resent, or refused — and, for a refusal, why
-//! ([`Reason`]) and which field of the [`ObservationMsg`](crate::ObservationMsg)
-//! it is about ([`Field`], with the array index for a neighbour).
+//! ([`Reason`], with the core's [`Problem`] when its validation refused a
+//! value) and which field of the [`ObservationMsg`](crate::ObservationMsg)
+//! it is about ([`Field`], with the array index for a neighbour; a
+//! vehicle's fields keep the core's [`VehicleField`] codes).
 //!
 //! Every code here is part of the wire format (`docs/ipc.md` tables
 //! them): a code keeps its meaning for as long as the message's type name
 //! keeps its version; new codes may be added, none is reused.
 
 use core::fmt;
+pub use ctrail_core::validate::{ObservationError, ObservationField, Problem, VehicleField};
 
 /// How the planner answered an observation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,6 +41,9 @@ impl Status {
 pub struct Refusal {
     /// Why.
     pub reason: Reason,
+    /// With [`Reason::Invalid`]: what the core's validation found wrong
+    /// with the field (its stable code travels as is).
+    pub problem: Option<Problem>,
     /// The field of the observation message it is about.
     pub field: Field,
 }
@@ -46,19 +52,38 @@ impl Refusal {
     /// A refusal for `reason` about `field`.
     #[must_use]
     pub const fn new(reason: Reason, field: Field) -> Self {
-        Refusal { reason, field }
+        Refusal {
+            reason,
+            problem: None,
+            field,
+        }
+    }
+}
+
+impl From<ObservationError> for Refusal {
+    /// The core's validation refused a value: [`Reason::Invalid`] with its
+    /// problem, about the same field.
+    fn from(e: ObservationError) -> Self {
+        Refusal {
+            reason: Reason::Invalid,
+            problem: Some(e.problem),
+            field: Field::from(e.field),
+        }
     }
 }
 
 impl fmt::Display for Refusal {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.field, self.reason.describe())
+        match self.problem {
+            Some(problem) => write!(f, "{} {problem}", self.field),
+            None => write!(f, "{}: {}", self.field, self.reason.describe()),
+        }
     }
 }
 
 /// Why an observation was refused (the `reason` code of a plan message).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u16)]
+#[repr(u8)]
 pub enum Reason {
     /// A code field holds a value no table knows (e.g. scenario 9).
     UnknownCode = 1,
@@ -68,34 +93,32 @@ pub enum Reason {
     NotAFlag = 3,
     /// A reserved (padding) byte that is not 0.
     ReservedNotZero = 4,
-    /// NaN or an infinity.
-    NotFinite = 5,
-    /// A number outside its field's range.
-    OutOfRange = 6,
+    /// The core's validation refused a value (`Observation::validate`,
+    /// the reward's range): the refusal's [`Problem`] says how.
+    Invalid = 5,
     /// A sequence number below the last one answered in this episode.
-    SequenceBackwards = 7,
+    SequenceBackwards = 6,
     /// The sequence number of an observation already answered in this
     /// episode, with other contents.
-    SequenceReused = 8,
+    SequenceReused = 7,
     /// The planner could not build its world from the observation (e.g. a
-    /// lane the road does not have).
-    WorldModel = 9,
+    /// lane the scenario's road does not have).
+    WorldModel = 8,
     /// The planner refused the observation for another reason.
-    Planner = 10,
+    Planner = 9,
     /// A newer observation arrived before this one was answered: only the
     /// newest is planned for.
-    Superseded = 11,
+    Superseded = 10,
 }
 
 impl Reason {
     /// Every reason, in code order.
-    pub const ALL: [Reason; 11] = [
+    pub const ALL: [Reason; 10] = [
         Reason::UnknownCode,
         Reason::OverCapacity,
         Reason::NotAFlag,
         Reason::ReservedNotZero,
-        Reason::NotFinite,
-        Reason::OutOfRange,
+        Reason::Invalid,
         Reason::SequenceBackwards,
         Reason::SequenceReused,
         Reason::WorldModel,
@@ -105,13 +128,13 @@ impl Reason {
 
     /// The wire code.
     #[must_use]
-    pub const fn code(self) -> u16 {
-        self as u16
+    pub const fn code(self) -> u8 {
+        self as u8
     }
 
     /// The reason of `code`, if it is one.
     #[must_use]
-    pub fn from_code(code: u16) -> Option<Reason> {
+    pub fn from_code(code: u8) -> Option<Reason> {
         Reason::ALL.into_iter().find(|r| r.code() == code)
     }
 
@@ -123,8 +146,7 @@ impl Reason {
             Reason::OverCapacity => "over_capacity",
             Reason::NotAFlag => "not_a_flag",
             Reason::ReservedNotZero => "reserved_not_zero",
-            Reason::NotFinite => "not_finite",
-            Reason::OutOfRange => "out_of_range",
+            Reason::Invalid => "invalid",
             Reason::SequenceBackwards => "sequence_backwards",
             Reason::SequenceReused => "sequence_reused",
             Reason::WorldModel => "world_model",
@@ -141,69 +163,12 @@ impl Reason {
             Reason::OverCapacity => "more entries than fit",
             Reason::NotAFlag => "neither 0 nor 1",
             Reason::ReservedNotZero => "reserved byte not 0",
-            Reason::NotFinite => "not finite",
-            Reason::OutOfRange => "out of range",
+            Reason::Invalid => "not a valid value",
             Reason::SequenceBackwards => "below the last sequence answered in this episode",
             Reason::SequenceReused => "already answered in this episode, with other contents",
             Reason::WorldModel => "the planner cannot build its world from it",
             Reason::Planner => "the planner refused it",
             Reason::Superseded => "a newer observation arrived before it was answered",
-        }
-    }
-}
-
-/// A field of one vehicle ([`VehicleMsg`](crate::msg::VehicleMsg)), in
-/// layout order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum VehicleField {
-    /// `id`.
-    Id = 0,
-    /// `lane`.
-    Lane = 1,
-    /// `target_lane`.
-    TargetLane = 2,
-    /// `x`.
-    X = 3,
-    /// `y`.
-    Y = 4,
-    /// `heading`.
-    Heading = 5,
-    /// `speed`.
-    Speed = 6,
-    /// `accel`.
-    Accel = 7,
-    /// `target_speed`.
-    TargetSpeed = 8,
-}
-
-impl VehicleField {
-    /// Every vehicle field, in code order.
-    pub const ALL: [VehicleField; 9] = [
-        VehicleField::Id,
-        VehicleField::Lane,
-        VehicleField::TargetLane,
-        VehicleField::X,
-        VehicleField::Y,
-        VehicleField::Heading,
-        VehicleField::Speed,
-        VehicleField::Accel,
-        VehicleField::TargetSpeed,
-    ];
-
-    /// Its name in the message.
-    #[must_use]
-    pub const fn name(self) -> &'static str {
-        match self {
-            VehicleField::Id => "id",
-            VehicleField::Lane => "lane",
-            VehicleField::TargetLane => "target_lane",
-            VehicleField::X => "x",
-            VehicleField::Y => "y",
-            VehicleField::Heading => "heading",
-            VehicleField::Speed => "speed",
-            VehicleField::Accel => "accel",
-            VehicleField::TargetSpeed => "target_speed",
         }
     }
 }
@@ -241,10 +206,30 @@ pub enum Field {
     RoadSpeedLimit,
     /// `road.length` (20).
     RoadLength,
-    /// A field of `ego` (32 + the vehicle field's code).
+    /// A field of `ego` (32 + the core's [`VehicleField`] code).
     Ego(VehicleField),
-    /// A field of `neighbours[index]` (48 + the vehicle field's code).
+    /// A field of `neighbours[index]` (48 + the core's [`VehicleField`]
+    /// code).
     Neighbour(u8, VehicleField),
+}
+
+impl From<ObservationField> for Field {
+    /// The message's field of a field the core names (a neighbour past
+    /// the message's 31 is never named: an observation read from a
+    /// message has no more).
+    fn from(f: ObservationField) -> Self {
+        match f {
+            ObservationField::Time => Field::Time,
+            ObservationField::Lanes => Field::RoadLanes,
+            ObservationField::SpeedLimit => Field::RoadSpeedLimit,
+            ObservationField::Length => Field::RoadLength,
+            ObservationField::Reward => Field::Reward,
+            ObservationField::Ego(v) => Field::Ego(v),
+            ObservationField::Neighbour { index, field } => {
+                Field::Neighbour(u8::try_from(index).unwrap_or(u8::MAX), field)
+            }
+        }
+    }
 }
 
 /// Codes of the fields that are not vehicle fields.
@@ -275,8 +260,8 @@ impl Field {
     #[must_use]
     pub fn code(self) -> (u8, u8) {
         match self {
-            Field::Ego(v) => (EGO_BASE + v as u8, 0),
-            Field::Neighbour(k, v) => (NEIGHBOUR_BASE + v as u8, k),
+            Field::Ego(v) => (EGO_BASE + v.code(), 0),
+            Field::Neighbour(k, v) => (NEIGHBOUR_BASE + v.code(), k),
             plain => (
                 PLAIN_FIELDS
                     .iter()
@@ -291,11 +276,7 @@ impl Field {
     /// index must be 0 for a field that is not a neighbour's).
     #[must_use]
     pub fn from_code(code: u8, index: u8) -> Option<Field> {
-        let vehicle = |base: u8| {
-            VehicleField::ALL
-                .into_iter()
-                .find(|v| code.checked_sub(base) == Some(*v as u8))
-        };
+        let vehicle = |base: u8| code.checked_sub(base).and_then(VehicleField::from_code);
         if let Some(v) = vehicle(NEIGHBOUR_BASE) {
             return Some(Field::Neighbour(index, v));
         }
@@ -367,6 +348,14 @@ mod tests {
         }
         assert_eq!(Field::from_code(9, 0), None);
         assert_eq!(Field::from_code(EGO_BASE + 9, 0), None);
+        // The core's fields, as the core's validation names them.
+        let core = ObservationField::Neighbour {
+            index: 4,
+            field: VehicleField::Speed,
+        };
+        assert_eq!(Field::from(core), Field::Neighbour(4, VehicleField::Speed));
+        assert_eq!(Field::from(core).code(), (48 + 4, 4));
+        assert_eq!(Field::from(ObservationField::Lanes), Field::RoadLanes);
         assert_eq!(Field::from_code(1, 3), None, "an index on a plain field");
         assert_eq!(Field::table().len(), PLAIN_FIELDS.len() + 18);
         assert_eq!(
@@ -381,9 +370,15 @@ mod tests {
             assert_eq!(Reason::from_code(r.code()), Some(r));
         }
         assert_eq!(Reason::from_code(0), None);
-        assert_eq!(Reason::from_code(12), None);
+        assert_eq!(Reason::from_code(11), None);
         let refusal = Refusal::new(Reason::UnknownCode, Field::RoadScenario);
         assert_eq!(refusal.to_string(), "road.scenario: unknown code");
         assert_eq!(Status::Refused(refusal).code(), 2);
+        let invalid = Refusal::from(ObservationError {
+            field: ObservationField::Ego(VehicleField::X),
+            problem: Problem::NonFinite,
+        });
+        assert_eq!(invalid.reason, Reason::Invalid);
+        assert_eq!(invalid.to_string(), "ego.x is not finite");
     }
 }

@@ -5,7 +5,7 @@
 use ctrail_core::observation::Observation;
 use ctrail_core::planner::Plan;
 use ctrail_ipc::msg::{NEIGHBOURS, PREDICTED};
-use ctrail_ipc::{Field, ObservationMsg, PlanMsg, Reason, Refusal};
+use ctrail_ipc::{Field, ObservationMsg, PlanMsg, Problem, Reason, Refusal};
 use proptest::prelude::*;
 use std::time::Duration;
 
@@ -51,7 +51,7 @@ proptest! {
                 prop_assert_eq!(again.ego.x.to_bits(), x.to_bits());
                 prop_assert!(again.same_as(&m) || has_reward == 0);
             }
-            Err(Refusal { reason, field }) => {
+            Err(Refusal { reason, field, .. }) => {
                 prop_assert!(!valid);
                 let expected = match field {
                     Field::Reserved => reserved != 0,
@@ -69,7 +69,7 @@ proptest! {
     #[test]
     fn any_plan_codes_read_as_a_value_or_a_typed_error(
         action: u8, rule: u8, degraded: u8, count: u8, pose_action: u8, in_tree: u8, missed: u8,
-        status: u8, reason: u16, field: u8, index: u8,
+        status: u8, reason: u8, problem: u8, field: u8, index: u8,
     ) {
         let mut m = plan_template();
         m.action = action;
@@ -83,10 +83,12 @@ proptest! {
         m.deadline_missed = missed;
         m.status = status;
         m.reason = reason;
+        m.problem = problem;
         m.field = field;
         m.index = index;
         let valid_status = status < 2
             || (status == 2 && Reason::from_code(reason).is_some()
+                && (problem == 0 || Problem::from_code(problem).is_some())
                 && Field::from_code(field, index).is_some());
         prop_assert_eq!(m.status().is_ok(), valid_status);
         let valid = status < 2
