@@ -4,12 +4,15 @@
 //! `ctrail/observation`, applies the plans `ctrail serve` publishes on
 //! `ctrail/plan` at 10 Hz, logs each plan's age when applied, and writes
 //! the episode as JSON. See [`drive`] for the lock-step and real-time
-//! modes and [`tick`] for how 10 Hz ticks sit on 15 Hz frames.
+//! modes, [`tick`] for how 10 Hz ticks sit on 15 Hz frames, and
+//! [`vehicle`] for the vehicle alone, stepped over standard input and
+//! output by a controller in another language.
 
 mod drive;
 mod record;
 mod tick;
 mod tracker;
+mod vehicle;
 
 use clap::{Parser, ValueEnum};
 use ctrail_core::observation::Scenario;
@@ -63,6 +66,11 @@ struct Args {
     /// out/controller-<scenario>-<seed>.json].
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Run only the vehicle, stepped over standard input and output (JSON
+    /// lines: an action code in, the next observation out), for a
+    /// controller in another language; no shared memory.
+    #[arg(long)]
+    vehicle_stdio: bool,
     /// Where the processes meet.
     #[command(flatten)]
     ipc: IpcArgs,
@@ -160,7 +168,15 @@ fn fresh_episode_id() -> u64 {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match run(&args) {
+    let done = if args.vehicle_stdio {
+        let stdin = std::io::stdin().lock();
+        let stdout = std::io::stdout().lock();
+        vehicle::run(args.scenario, &SceneConfig::SEEN, args.seed, stdin, stdout)
+            .map_err(|e| e.to_string())
+    } else {
+        run(&args)
+    };
+    match done {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
