@@ -64,7 +64,7 @@ SETTINGS = {
     "seen": {"lanes_count": 4, "vehicles_count": 15, "vehicles_density": 2.0},
     "unseen": {"lanes_count": 5, "vehicles_count": 20, "vehicles_density": 3.0},
 }
-NEIGHBOURS = 32  # Observation's capacity
+NEIGHBOURS = 31  # what the planner's world holds beside the ego (docs/ipc.md)
 SUCCESS_FDE = 2.0  # SPEC section 9's delta, m
 
 
