@@ -184,6 +184,7 @@ mod tests {
     use ctrail_core::Action;
     use ctrail_core::mcts::SelectionRule;
     use ctrail_core::planner::Plan;
+    use ctrail_ipc::{Field, Reason};
 
     const EPISODE: u64 = 0xC0FFEE;
 
@@ -257,58 +258,37 @@ mod tests {
         assert_eq!(t.offer(m), Err(MsgError::Action(17)));
         assert!(!t.has_answer_to(0));
     }
-}
-
-#[cfg(test)]
-mod episode_tests {
-    use super::*;
-    use ctrail_core::Action;
-    use ctrail_core::mcts::SelectionRule;
-    use ctrail_ipc::{Field, Reason};
-
-    fn plan_of(episode: u64, observation: u64) -> PlanMsg {
-        let plan = Plan {
-            cycle: 0,
-            observation,
-            action: Action::Faster,
-            c_t: 0.5,
-            rule: SelectionRule::TrustPuct,
-            degraded: None,
-            prior: [0.2; 5],
-            root: Default::default(),
-            predicted: Default::default(),
-            refused_expansions: 0,
-            simulations: 50,
-        };
-        PlanMsg::planned(episode, &plan, 54, Duration::ZERO, false)
-    }
 
     #[test]
     fn a_plan_of_another_episode_is_foreign_even_for_the_same_sequence() {
-        let mut t = PlanTracker::new(4, Duration::from_secs(1));
+        let mut t = PlanTracker::new(EPISODE, Duration::from_secs(1));
         t.published(0, Instant::now());
-        assert_eq!(t.offer(plan_of(3, 0)), Ok(Offer::Foreign));
+        let theirs = PlanMsg {
+            episode: EPISODE + 1,
+            ..msg(54, 0, Action::Faster)
+        };
+        assert_eq!(t.offer(theirs), Ok(Offer::Foreign));
         assert!(!t.has_answer_to(0));
-        assert_eq!(t.offer(plan_of(4, 0)), Ok(Offer::Accepted));
+        assert_eq!(t.offer(msg(55, 0, Action::Faster)), Ok(Offer::Accepted));
         assert!(t.has_answer_to(0));
     }
 
     #[test]
     fn a_refusal_answers_the_observation_and_keeps_the_plan_in_force() {
-        let mut t = PlanTracker::new(4, Duration::from_secs(1));
+        let mut t = PlanTracker::new(EPISODE, Duration::from_secs(1));
         let t0 = Instant::now();
         t.published(0, t0);
-        assert_eq!(t.offer(plan_of(4, 0)), Ok(Offer::Accepted));
+        assert_eq!(t.offer(msg(0, 0, Action::Faster)), Ok(Offer::Accepted));
         assert!(matches!(t.tick(t0), Some(TickEvent::Applied { .. })));
         t.published(1, t0);
         let refusal = Refusal::new(Reason::ReservedNotZero, Field::Reserved);
-        let no = PlanMsg::refused(4, 1, 55, 1, refusal, Duration::ZERO);
+        let no = PlanMsg::refused(EPISODE, 1, 1, 1, refusal, Duration::ZERO);
         assert_eq!(t.offer(no), Ok(Offer::Refused(refusal)));
         assert!(t.has_answer_to(1) && t.refused(1) && !t.refused(0));
         assert_eq!(t.tick(t0), None);
         assert_eq!(t.current().unwrap().msg.observation, 0);
         // Someone else's refusal is not ours.
-        let theirs = PlanMsg::refused(5, 1, 56, 0, refusal, Duration::ZERO);
+        let theirs = PlanMsg::refused(EPISODE + 1, 1, 2, 0, refusal, Duration::ZERO);
         assert_eq!(t.offer(theirs), Ok(Offer::Foreign));
     }
 }

@@ -34,6 +34,9 @@
 //! Busy-polling needs both cores: the load average is printed before and
 //! after.
 
+mod common;
+
+use common::{Summary, elapsed_ns, load_average, summarise};
 use core::sync::atomic::{AtomicU64, Ordering};
 use ctrail_core::Action;
 use ctrail_core::mcts::SelectionRule;
@@ -143,39 +146,8 @@ fn ipc_args(prefix: String, root: PathBuf) -> IpcArgs {
     }
 }
 
-fn load_average() -> String {
-    std::fs::read_to_string("/proc/loadavg")
-        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
-        .unwrap_or_else(|_| "unknown".to_owned())
-}
-
-/// Percentiles of round-trip times, µs.
-struct Summary {
-    p50: f64,
-    p99: f64,
-    mean: f64,
-}
-
-fn summarise(mut ns: Vec<u64>) -> Summary {
-    ns.sort_unstable();
-    let at = |q: f64| {
-        let k = ((ns.len() as f64 - 1.0) * q).round() as usize;
-        ns.get(k).copied().unwrap_or(0) as f64 / 1e3
-    };
-    let mean = ns.iter().sum::<u64>() as f64 / ns.len().max(1) as f64 / 1e3;
-    Summary {
-        p50: at(0.50),
-        p99: at(0.99),
-        mean,
-    }
-}
-
 fn spawn_self(args: &[&str]) -> Res<Child> {
     Ok(Command::new(std::env::current_exe()?).args(args).spawn()?)
-}
-
-fn elapsed_ns(t: Instant) -> u64 {
-    u64::try_from(t.elapsed().as_nanos()).unwrap_or(u64::MAX)
 }
 
 fn observation_msg(sequence: u64) -> Res<ObservationMsg> {

@@ -15,6 +15,9 @@
 //! --bench serve_roundtrip` (`-- --messages N`, default 2 000 per row;
 //! `-- --ctrail PATH` for another binary; `-- --modes busy,sleep:1,…`).
 
+mod common;
+
+use common::{Summary, elapsed_ns, load_average, summarise};
 use core::time::Duration;
 use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_ipc::link::{self, IpcArgs, Link, PlanSubscriber};
@@ -133,7 +136,7 @@ fn measure_with(ipc: &IpcArgs, messages: usize) -> Res<(Summary, Summary)> {
         let t = Instant::now();
         let answer = ask(&publisher, &plans, msg)?;
         if k >= 50 {
-            resent.push(t.elapsed());
+            resent.push(elapsed_ns(t));
         }
         if answer.status()? != Status::Resent {
             return Err(format!("not a re-sent plan: {answer:?}").into());
@@ -147,7 +150,7 @@ fn measure_with(ipc: &IpcArgs, messages: usize) -> Res<(Summary, Summary)> {
         let t = Instant::now();
         let answer = ask(&publisher, &plans, bad)?;
         if k >= 50 {
-            refused.push(t.elapsed());
+            refused.push(elapsed_ns(t));
         }
         if !matches!(answer.status()?, Status::Refused(_)) {
             return Err(format!("not a refusal: {answer:?}").into());
@@ -216,32 +219,4 @@ fn scene() -> Observation {
     // One neighbour always fits.
     let _ = obs.neighbours.push(car(1, 130.0));
     obs
-}
-
-fn load_average() -> String {
-    std::fs::read_to_string("/proc/loadavg")
-        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
-        .unwrap_or_else(|_| "unknown".to_owned())
-}
-
-/// Percentiles of round-trip times, µs.
-struct Summary {
-    p50: f64,
-    p99: f64,
-    mean: f64,
-}
-
-fn summarise(mut times: Vec<Duration>) -> Summary {
-    times.sort_unstable();
-    let us = |d: Duration| d.as_secs_f64() * 1e6;
-    let at = |q: f64| {
-        let k = ((times.len() as f64 - 1.0) * q).round() as usize;
-        times.get(k).copied().map_or(0.0, us)
-    };
-    let mean = times.iter().copied().map(us).sum::<f64>() / times.len().max(1) as f64;
-    Summary {
-        p50: at(0.50),
-        p99: at(0.99),
-        mean,
-    }
 }
