@@ -9,12 +9,16 @@
 //!   `plan_timeout`) for the plan answering this step's observation, so
 //!   it is applied at tick 0 = frame 0, as `ctrail run` applies it, and
 //!   the two-process episode equals the in-process one bit for bit. Time
-//!   does not pace the steps: they run as fast as the plans come.
+//!   does not pace the steps: they run as fast as the plans come. The
+//!   vehicle stands still while it waits, so plans age on the simulated
+//!   clock (a plan applied at tick 0 is 0 ms old, and goes stale only
+//!   when a step runs without its own plan): how loaded the machine is
+//!   changes the wall time a step waited (`waited_ms`), not the episode.
 //! - **real-time**: steps are paced by the wall clock (one every
 //!   `period`, ticks `period / 10` apart); the controller never waits for
 //!   a plan. A plan is applied at the first tick after it arrives; with
 //!   none, the vehicle keeps the last one's targets, marked stale past
-//!   `stale_after`.
+//!   `stale_after` on the wall clock.
 
 use crate::record::{AppliedPlan, EgoState, Ending, EpisodeResult, Received, StepResult};
 use crate::tick::TickClock;
@@ -133,6 +137,30 @@ const POLL: Duration = Duration::from_micros(200);
 /// Longest single sleep, so a signal is seen promptly.
 const SLICE: Duration = Duration::from_millis(20);
 
+/// The clock plans age on ([`PlanTracker`]): the wall clock since the
+/// episode began in real time, the simulated clock in lock-step.
+struct AgeClock {
+    mode: Mode,
+    start: Instant,
+    /// Simulated time of one policy step.
+    step: Duration,
+    ticks_per_step: u16,
+}
+
+impl AgeClock {
+    /// The time at control tick `tick` of policy step `step`.
+    fn at(&self, step: u32, tick: u16) -> Duration {
+        match self.mode {
+            Mode::Realtime => self.start.elapsed(),
+            Mode::Lockstep => {
+                self.step.saturating_mul(step)
+                    + self.step.saturating_mul(u32::from(tick))
+                        / u32::from(self.ticks_per_step.max(1))
+            }
+        }
+    }
+}
+
 /// What the controller needs at each tick.
 struct Ports<'a> {
     link: &'a Link,
@@ -212,6 +240,12 @@ pub fn drive(
         received: Vec::new(),
     };
     let start = Instant::now();
+    let ages = AgeClock {
+        mode: config.mode,
+        start,
+        step: Duration::from_secs(1) / u32::from(world.config().policy_frequency.max(1)),
+        ticks_per_step: clock.ticks_per_step(),
+    };
     let mut observation: Observation = observe(&world, 0)?;
     let initial_ego = EgoState::from(&observation.ego);
     let mut steps = Vec::new();
@@ -246,7 +280,7 @@ pub fn drive(
         let published_at = Instant::now();
         let stamp = u64::try_from(published_at.duration_since(start).as_nanos()).unwrap_or(0);
         let msg = ObservationMsg::new(config.episode, &observation, stamp, reward)?;
-        ports.tracker.published(sequence, published_at);
+        ports.tracker.published(sequence, ages.at(step, 0));
         link::publish(&publisher, msg)?;
 
         let mut timed_out = false;
@@ -278,6 +312,10 @@ pub fn drive(
                 }
             }
         }
+        let waited = match config.mode {
+            Mode::Lockstep => published_at.elapsed(),
+            Mode::Realtime => Duration::ZERO,
+        };
 
         let mut applied = Vec::new();
         let mut stale = false;
@@ -303,7 +341,7 @@ pub fn drive(
                 failure = Some(e);
                 return None;
             }
-            let command = match ports.tracker.tick(Instant::now()) {
+            let command = match ports.tracker.tick(ages.at(step, tick)) {
                 Some(TickEvent::Applied {
                     plan,
                     sequence: plan_sequence,
@@ -311,8 +349,12 @@ pub fn drive(
                     resumed,
                 }) => {
                     let age_ms = age.as_secs_f64() * 1e3;
+                    let wait = match config.mode {
+                        Mode::Lockstep => format!(" (waited {:.1} ms)", waited.as_secs_f64() * 1e3),
+                        Mode::Realtime => String::new(),
+                    };
                     say(format!(
-                        "{}  step {step:>3} tick {tick}: plan {plan_sequence} (obs {}) {} applied, age {age_ms:.1} ms",
+                        "{}  step {step:>3} tick {tick}: plan {plan_sequence} (obs {}) {} applied, age {age_ms:.1} ms{wait}",
                         if resumed { "resumed" } else { "apply  " },
                         plan.observation,
                         plan.action.name(),
@@ -358,6 +400,7 @@ pub fn drive(
             plan_in_force: ports.tracker.current().map(|c| c.msg.sequence),
             stale,
             timed_out,
+            waited_ms: waited.as_secs_f64() * 1e3,
             refused: ports.tracker.refused(sequence),
             reward: outcome.reward,
             crashed: outcome.crashed,
@@ -386,4 +429,53 @@ pub fn drive(
         plans_received: ports.received,
         ended,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tracker::{TickEvent, tests};
+
+    #[test]
+    fn lockstep_ages_on_the_simulated_clock_so_waiting_ages_nothing() {
+        let ages = AgeClock {
+            mode: Mode::Lockstep,
+            // However long ago the episode began on the wall clock.
+            start: Instant::now() - Duration::from_secs(3600),
+            step: Duration::from_secs(1),
+            ticks_per_step: 10,
+        };
+        let ms = Duration::from_millis;
+        assert_eq!(ages.at(0, 0), Duration::ZERO);
+        assert_eq!(ages.at(3, 0), ms(3000));
+        assert_eq!(ages.at(3, 9), ms(3900));
+        // A plan applied at tick 0 of its step is fresh and stays so for
+        // the step; a step that runs without its own plan ages the last.
+        let mut t = PlanTracker::new(tests::EPISODE, ms(1500));
+        t.published(0, ages.at(0, 0));
+        let plan = tests::msg(0, 0, ctrail_core::Action::Idle);
+        assert!(t.offer(plan).is_ok());
+        assert!(matches!(
+            t.tick(ages.at(0, 0)),
+            Some(TickEvent::Applied { age, .. }) if age.is_zero()
+        ));
+        assert!((1..10).all(|k| t.tick(ages.at(0, k)).is_none()));
+        t.published(1, ages.at(1, 0));
+        assert!((0..6).all(|k| t.tick(ages.at(1, k)).is_none()));
+        assert!(matches!(
+            t.tick(ages.at(1, 6)),
+            Some(TickEvent::BecameStale { age, .. }) if age == ms(1600)
+        ));
+    }
+
+    #[test]
+    fn realtime_ages_on_the_wall_clock() {
+        let ages = AgeClock {
+            mode: Mode::Realtime,
+            start: Instant::now() - Duration::from_secs(5),
+            step: Duration::from_secs(1),
+            ticks_per_step: 10,
+        };
+        assert!(ages.at(0, 0) >= Duration::from_secs(5));
+    }
 }

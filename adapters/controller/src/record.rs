@@ -43,8 +43,9 @@ pub struct AppliedPlan {
     pub observation: u64,
     /// The control tick (0–9) it was applied at.
     pub tick: u16,
-    /// Its age when applied, ms (since the observation it answers was
-    /// published).
+    /// Its age when applied, ms, since the observation it answers was
+    /// published: on the wall clock in real time, on the simulated clock
+    /// in lock-step (0 at tick 0; the wait is `StepResult::waited_ms`).
     pub age_ms: f64,
     /// The plan.
     pub plan: Plan,
@@ -63,10 +64,15 @@ pub struct StepResult {
     pub applied: Vec<AppliedPlan>,
     /// Sequence number of the plan in force at the step's end.
     pub plan_in_force: Option<u64>,
-    /// Whether the plan in force was stale at any tick of the step.
+    /// Whether the plan in force was stale at any tick of the step (in
+    /// lock-step on the simulated clock: only after a step without its
+    /// own plan).
     pub stale: bool,
     /// Lock-step: no plan for this step's observation came in time.
     pub timed_out: bool,
+    /// Lock-step: wall time the step waited for its plan, ms (0 in real
+    /// time, which never waits).
+    pub waited_ms: f64,
     /// The planner refused this step's observation (the plan in force
     /// stayed).
     pub refused: bool,

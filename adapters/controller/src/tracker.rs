@@ -6,12 +6,17 @@
 //! control tick after it arrives; until a newer one comes the vehicle
 //! keeps its targets (lane and speed set-point), i.e. it keeps the last
 //! plan. A plan older than `stale_after` (its age counted from the
-//! publication of the observation it answers, on this process's clock)
-//! is marked stale, once; a newer plan clears the mark (plans resumed).
+//! publication of the observation it answers) is marked stale, once; a
+//! newer plan clears the mark (plans resumed).
+//!
+//! Times are on the episode's clock, a [`Duration`] since it began, which
+//! the caller chooses: the wall clock in real time, the simulated clock
+//! in lock-step (where the vehicle stands still while it waits for a
+//! plan, so waiting ages nothing; see [`crate::drive`]).
 
 use ctrail_core::planner::Plan;
 use ctrail_ipc::{MsgError, PlanMsg, Refusal, Status};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The plan in force.
 #[derive(Clone, Debug)]
@@ -65,7 +70,8 @@ pub enum TickEvent {
 pub struct PlanTracker {
     episode: u64,
     stale_after: Duration,
-    published: Vec<Instant>,
+    /// When each observation was published, on the episode's clock.
+    published: Vec<Duration>,
     /// The newest observation answered with a refusal.
     refused: Option<u64>,
     pending: Option<(PlanMsg, Plan)>,
@@ -86,20 +92,24 @@ impl PlanTracker {
         }
     }
 
-    /// Observation `sequence` was published at `at`; sequences count from
-    /// 0, one each step.
-    pub fn published(&mut self, sequence: u64, at: Instant) {
+    /// Observation `sequence` was published at `at` (the episode's
+    /// clock); sequences count from 0, one each step.
+    pub fn published(&mut self, sequence: u64, at: Duration) {
         if usize::try_from(sequence).is_ok_and(|s| s == self.published.len()) {
             self.published.push(at);
         }
     }
 
-    /// The age at `now` of a plan answering `observation`.
-    fn age(&self, observation: u64, now: Instant) -> Option<Duration> {
+    /// The age at `now` of a plan answering `observation`, if this
+    /// controller published it.
+    fn age(&self, observation: u64, now: Duration) -> Option<Duration> {
         let k = usize::try_from(observation).ok()?;
-        self.published
-            .get(k)
-            .map(|t| now.saturating_duration_since(*t))
+        self.published.get(k).map(|t| now.saturating_sub(*t))
+    }
+
+    /// Whether this controller published `observation`.
+    fn was_published(&self, observation: u64) -> bool {
+        usize::try_from(observation).is_ok_and(|k| k < self.published.len())
     }
 
     /// The newest observation answered by a plan held (pending or in force).
@@ -128,7 +138,7 @@ impl PlanTracker {
     /// # Errors
     /// Its bytes are not a valid plan.
     pub fn offer(&mut self, msg: PlanMsg) -> Result<Offer, MsgError> {
-        if msg.episode != self.episode || self.age(msg.observation, Instant::now()).is_none() {
+        if msg.episode != self.episode || !self.was_published(msg.observation) {
             return Ok(Offer::Foreign);
         }
         if let Status::Refused(refusal) = msg.status()? {
@@ -143,10 +153,10 @@ impl PlanTracker {
         Ok(Offer::Accepted)
     }
 
-    /// A control tick at `now`: applies a pending plan, or marks the plan
+    /// A control tick at `now` (the episode's clock): applies a pending plan, or marks the plan
     /// in force stale when it has grown too old. Returns the meta-action
     /// to hand the vehicle (only when a plan was applied) and the event.
-    pub fn tick(&mut self, now: Instant) -> Option<TickEvent> {
+    pub fn tick(&mut self, now: Duration) -> Option<TickEvent> {
         if let Some((msg, plan)) = self.pending.take() {
             let age = self.age(msg.observation, now).unwrap_or_default();
             let resumed = self.current.as_ref().is_some_and(|c| c.stale);
@@ -179,16 +189,17 @@ impl PlanTracker {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use ctrail_core::Action;
     use ctrail_core::mcts::SelectionRule;
     use ctrail_core::planner::Plan;
     use ctrail_ipc::{Field, Reason};
 
-    const EPISODE: u64 = 0xC0FFEE;
+    pub(crate) const EPISODE: u64 = 0xC0FFEE;
 
-    fn msg(sequence: u64, observation: u64, action: Action) -> PlanMsg {
+    /// A planned answer to `observation` in [`EPISODE`].
+    pub(crate) fn msg(sequence: u64, observation: u64, action: Action) -> PlanMsg {
         let plan = Plan {
             cycle: sequence,
             observation,
@@ -207,7 +218,7 @@ mod tests {
 
     #[test]
     fn applies_once_keeps_the_last_marks_stale_and_resumes() {
-        let t0 = Instant::now();
+        let t0 = Duration::ZERO;
         let ms = Duration::from_millis;
         let mut t = PlanTracker::new(EPISODE, ms(500));
         t.published(0, t0);
@@ -252,7 +263,7 @@ mod tests {
     #[test]
     fn invalid_plan_bytes_are_refused() {
         let mut t = PlanTracker::new(EPISODE, Duration::from_secs(1));
-        t.published(0, Instant::now());
+        t.published(0, Duration::ZERO);
         let mut m = msg(0, 0, Action::Idle);
         m.action = 17;
         assert_eq!(t.offer(m), Err(MsgError::Action(17)));
@@ -262,7 +273,7 @@ mod tests {
     #[test]
     fn a_plan_of_another_episode_is_foreign_even_for_the_same_sequence() {
         let mut t = PlanTracker::new(EPISODE, Duration::from_secs(1));
-        t.published(0, Instant::now());
+        t.published(0, Duration::ZERO);
         let theirs = PlanMsg {
             episode: EPISODE + 1,
             ..msg(54, 0, Action::Faster)
@@ -276,7 +287,7 @@ mod tests {
     #[test]
     fn a_refusal_answers_the_observation_and_keeps_the_plan_in_force() {
         let mut t = PlanTracker::new(EPISODE, Duration::from_secs(1));
-        let t0 = Instant::now();
+        let t0 = Duration::ZERO;
         t.published(0, t0);
         assert_eq!(t.offer(msg(0, 0, Action::Faster)), Ok(Offer::Accepted));
         assert!(matches!(t.tick(t0), Some(TickEvent::Applied { .. })));

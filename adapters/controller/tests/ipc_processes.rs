@@ -2,8 +2,11 @@
 //! shared memory. Each test has its own iceoryx2 prefix and root folder,
 //! so the tests run in parallel; every wait is on a condition (a line of
 //! output, an exit) with a generous timeout, for a loaded 2-core machine.
-//! The tests that compare bits assert no wall-clock property (a plan's
-//! age, staleness): on a loaded machine those vary, the bits must not.
+//! The tests that compare bits assert no wall-clock property: on a
+//! loaded machine the wall time varies, the bits must not. In lock-step a
+//! plan's age and staleness are on the simulated clock (the vehicle waits
+//! for its plan), so they are asserted exactly; the wall time a step
+//! waited is only recorded.
 //!
 //! The `ctrail` binary is looked up beside this package's
 //! `ctrail-controller` (same target folder and profile); `cargo test
@@ -314,8 +317,12 @@ fn a_lockstep_episode_over_shared_memory_equals_ctrail_run() {
         assert_eq!(applied.len(), 1, "step {k}");
         assert_eq!(applied[0]["tick"], 0, "step {k}");
         assert_eq!(applied[0]["observation"], k, "step {k}");
-        assert!(applied[0]["age_ms"].as_f64().unwrap() >= 0.0);
+        // Applied on arrival at tick 0, aged on the simulated clock:
+        // fresh, however long the wait (the wall time) was.
+        assert_eq!(applied[0]["age_ms"], 0.0, "step {k}");
         assert_eq!(applied[0]["plan"]["observation"], k, "step {k}");
+        assert_eq!(a["stale"], false, "step {k}");
+        assert!(a["waited_ms"].as_f64().unwrap() >= 0.0, "step {k}");
         assert_eq!(a["timed_out"], false);
         assert_eq!(a["refused"], false);
         // The same action, the same plan field for field, the same ego
@@ -523,11 +530,11 @@ fn an_llm_that_never_answers_costs_the_plan_its_deadline_not_more() {
         }
     });
     let ipc = Ipc::new("d");
-    let planner = serve(
-        &ipc,
-        &["--llm", &url, "--deadline", "0.3", "--samples", "2"],
-    );
-    let json = lockstep_episode(&ipc, &["--steps", "3"]);
+    let planner = serve(&ipc, &["--llm", &url, "--deadline", "1", "--samples", "2"]);
+    // Each plan takes longer (the 1 s deadline) than the controller's
+    // stale age, which is longer than a step's last tick (900 ms): in
+    // lock-step the vehicle waits for its plan, so it is still fresh.
+    let json = lockstep_episode(&ipc, &["--steps", "3", "--stale-after-ms", "950"]);
     planner.wait_for(3, "plan", |l| l.starts_with("plan "), LONG);
     let lines = planner.output();
     for line in lines.lines().filter(|l| l.starts_with("plan ")) {
@@ -538,13 +545,16 @@ fn an_llm_that_never_answers_costs_the_plan_its_deadline_not_more() {
             .and_then(|rest| rest.split_whitespace().next())
             .and_then(|v| v.parse().ok())
             .unwrap();
-        assert!((290.0..5000.0).contains(&llm_ms), "{line}");
+        assert!((990.0..6000.0).contains(&llm_ms), "{line}");
     }
     let result = read_json(&json);
     for s in result["steps"].as_array().unwrap() {
         let plan = &s["applied"][0]["plan"];
         assert_eq!(plan["degraded"], "NoValidAnswer", "{plan}");
         assert_eq!(plan["rule"], "Ucb1");
+        assert!(s["waited_ms"].as_f64().unwrap() >= 990.0, "{s}");
+        assert_eq!(s["applied"][0]["age_ms"], 0.0, "{s}");
+        assert_eq!(s["stale"], false, "{s}");
     }
     stop_cleanly(planner);
     ipc.assert_clean();
