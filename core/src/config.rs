@@ -14,6 +14,7 @@ use crate::metrics::MetricsConfig;
 use crate::parse::ParseConfig;
 use crate::policy::PolicyConfig;
 use crate::relation::RelationConfig;
+use crate::shield::ShieldConfig;
 use crate::trust::TrustConfig;
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
@@ -76,6 +77,8 @@ pub struct Config {
     pub search: SearchConfig,
     /// Metrics (SPEC §9).
     pub metrics: MetricsConfig,
+    /// The RSS safety shield (SPEC §11).
+    pub shield: ShieldConfig,
 }
 
 impl Config {
@@ -91,6 +94,7 @@ impl Config {
             policy: PolicyConfig::for_profile(profile),
             search: SearchConfig::for_profile(profile),
             metrics: MetricsConfig::default(),
+            shield: ShieldConfig::for_profile(profile),
         }
     }
 }
@@ -124,6 +128,8 @@ mod tests {
             (50, 10, 0.05)
         );
         assert_eq!(c.metrics.delta, 2.0);
+        assert!(c.shield.enabled);
+        assert_eq!((c.shield.rss.rho, c.shield.rss.b_max), (0.5, 8.0));
     }
 
     #[test]
@@ -144,10 +150,12 @@ mod tests {
             ),
             (0.3, PriorRule::Draw, ScoreRule::Paper)
         );
+        assert!(ctrail.shield.enabled && !paper.shield.enabled);
         let aligned = Config {
             profile: Profile::Ctrail,
             policy: ctrail.policy,
             search: ctrail.search,
+            shield: ctrail.shield,
             ..paper
         };
         assert_eq!(aligned, ctrail, "nothing else differs");

@@ -30,6 +30,7 @@ pub mod policy;
 pub mod relation;
 pub mod rng;
 pub mod rss;
+pub mod shield;
 pub mod sim;
 pub mod trust;
 pub mod validate;

@@ -17,11 +17,12 @@ use crate::parse::Reply;
 use crate::policy::{self, ActionValues, ActionVotes, DirichletPolicy, PolicyError};
 use crate::relation::{self, RelationError};
 use crate::rng::Pcg32;
+use crate::shield::{self, RssView, ShieldError, ShieldReport};
 use crate::trust::{
     self, FreshTrust, KinematicState, RelationVotes, TrustError, TrustPair, TrustTable, UpdateMode,
 };
 use crate::validate::{ObservationError, ObservationField, Problem, VehicleField, validate_reward};
-use crate::{Action, Config, VehicleId};
+use crate::{Action, ActionSet, Config, VehicleId};
 use core::fmt;
 use postcard::experimental::max_size::MaxSize;
 use rand_core::SeedableRng;
@@ -29,8 +30,9 @@ use serde::{Deserialize, Serialize};
 
 /// What the planner needs of a world model beyond the search's
 /// [`WorldModel`]: construction from an observation, the ego alone on the
-/// same road (SPEC §6.5), and vehicles' kinematic states.
-pub trait PlanningModel: WorldModel {
+/// same road (SPEC §6.5), vehicles' kinematic states, and their RSS states
+/// for the shield ([`RssView`], SPEC §11).
+pub trait PlanningModel: WorldModel + RssView {
     /// Why a model could not be built.
     type Error: Copy + fmt::Debug;
     /// The world model of this observation.
@@ -115,6 +117,8 @@ pub enum PlanError<E> {
     Policy(PolicyError),
     /// The search refused its configuration.
     Search(SearchError),
+    /// The shield refused its parameters or a vehicle's state (SPEC §11).
+    Shield(ShieldError),
 }
 
 impl<E: fmt::Debug> fmt::Display for PlanError<E> {
@@ -127,6 +131,7 @@ impl<E: fmt::Debug> fmt::Display for PlanError<E> {
             PlanError::Trust(e) => write!(f, "trust: {e}"),
             PlanError::Policy(e) => write!(f, "policy: {e}"),
             PlanError::Search(e) => write!(f, "search: {e}"),
+            PlanError::Shield(e) => write!(f, "shield: {e}"),
         }
     }
 }
@@ -205,6 +210,8 @@ pub struct Plan {
     pub refused_expansions: u32,
     /// Simulations run.
     pub simulations: u32,
+    /// What the RSS shield vetoed at the root (SPEC §11); `None` when it is off.
+    pub shield: Option<ShieldReport>,
 }
 
 /// What `update` found.
@@ -514,21 +521,25 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
         } else {
             SelectionRule::TrustPuct
         };
+        let next = &mut self.scratch;
+        // Before the draw: a refused shield leaves the RNG where it was.
+        let shield = shield_root::<M, N>(model, next, &cfg.shield)?;
         let prior =
             policy::restricted(&self.policy.pi(&mut self.rng, &cfg.policy), model.actions());
         let guidance = Guidance {
             rule,
             prior,
             trust: current.c_t,
+            root: shield
+                .as_ref()
+                .map_or(ActionSet::ALL, |s| s.allowed(model.actions())),
         };
-        let next = &mut self.scratch;
         let report = self
             .tree
             .search_in(model, next, &guidance, &cfg.search, &mut self.rng)
             .map_err(PlanError::Search)?;
 
-        next.clone_from(model);
-        next.step(report.choice);
+        model.predict_into(next, report.choice);
         // SPEC §6.2: a prediction is for the next cycle only; a vehicle the
         // model does not hold now has none, so on its return `P = O`.
         self.table.refresh_predictions(|id| next.vehicle_state(id));
@@ -545,6 +556,7 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
             predicted: report.predicted,
             refused_expansions: report.refused_expansions,
             simulations: report.simulations,
+            shield,
         };
         self.current = None;
         self.cycle += 1;
@@ -577,6 +589,21 @@ impl<M: PlanningModel, const N: usize, const NODES: usize> Planner<M, N, NODES> 
     }
 }
 
+/// The shield step between recall and search (SPEC §11), predicting in
+/// `scratch`: its report, or `None` when it is off.
+fn shield_root<M: PlanningModel, const N: usize>(
+    model: &M,
+    scratch: &mut M,
+    config: &shield::ShieldConfig,
+) -> Result<Option<ShieldReport>, PlanError<M::Error>> {
+    if !config.enabled {
+        return Ok(None);
+    }
+    shield::shield::<M, N>(model, scratch, &config.rss)
+        .map(Some)
+        .map_err(PlanError::Shield)
+}
+
 /// Feasibility `c_kin` of `action` (SPEC §6.5): the ego alone on the road
 /// (with the intended lane) against the ego among the observed traffic.
 pub fn action_feasibility<M: PlanningModel>(
@@ -606,8 +633,7 @@ pub fn action_feasibility_in<M: PlanningModel>(
         Action::LaneRight => start_lane + 1,
         _ => predicted.lane,
     };
-    scratch.clone_from(model);
-    scratch.step(action);
+    model.predict_into(scratch, action);
     trust::kinematic_trust(&predicted, &scratch.ego_state(), config)
 }
 
@@ -654,6 +680,26 @@ mod tests {
 
         fn ego_pose(&self) -> Pose {
             self.ego.pose()
+        }
+    }
+
+    impl RssView for Corridor {
+        fn ego_rss(&self) -> crate::rss::RssState {
+            rss_of(&self.ego)
+        }
+        fn for_each_other_rss<F: FnMut(VehicleId, crate::rss::RssState)>(&self, mut visit: F) {
+            for o in &self.others {
+                visit(o.id, rss_of(o));
+            }
+        }
+    }
+
+    fn rss_of(v: &VehicleObservation) -> crate::rss::RssState {
+        crate::rss::RssState {
+            x: v.x,
+            y: v.y,
+            heading: v.heading,
+            speed: v.speed,
         }
     }
 
@@ -834,6 +880,99 @@ mod tests {
         let report = planner.recall(&scene(), &replies(GOOD, 5)).unwrap();
         assert_eq!(report.c_t, 1.0);
         assert_eq!(planner.plan(false).unwrap().rule, SelectionRule::Ucb1);
+    }
+
+    fn without_shield() -> Config {
+        let mut config = Config::default();
+        config.shield.enabled = false;
+        config
+    }
+
+    #[test]
+    fn the_shield_keeps_the_search_off_vetoed_actions_and_reports_them() {
+        // scene(): 712 is 20 m ahead at 15 m/s against the ego's 20, already
+        // dangerous; IDLE and FASTER close in more than SLOWER, and
+        // LANE_RIGHT pulls in 15 m behind 992.
+        let mut planner = Toy::new(Config::default(), Ablation::default(), 1);
+        planner.recall(&scene(), &replies(GOOD, 5)).unwrap();
+        let plan = planner.plan(false).unwrap();
+        let shield = plan.shield.clone().unwrap();
+        let vetoed: Vec<(Action, VehicleId)> = shield
+            .vetoes
+            .iter()
+            .map(|v| (v.action, v.vehicle))
+            .collect();
+        assert_eq!(
+            vetoed,
+            [
+                (Action::Idle, 712),
+                (Action::LaneRight, 992),
+                (Action::Faster, 712)
+            ]
+        );
+        assert!(shield.vetoes.iter().all(|v| v.check.dangerous()));
+        assert!(!shield.all_vetoed);
+        assert!(matches!(plan.action, Action::LaneLeft | Action::Slower));
+        for v in &shield.vetoes {
+            assert_eq!(plan.root[v.action.index()].visits, 0, "{:?}", v.action);
+        }
+        assert_eq!(plan.root.iter().map(|r| r.visits).sum::<u32>(), 50);
+
+        let mut open = Toy::new(without_shield(), Ablation::default(), 1);
+        open.recall(&scene(), &replies(GOOD, 5)).unwrap();
+        let plan = open.plan(false).unwrap();
+        assert_eq!(plan.shield, None);
+        assert!(plan.root[Action::Idle.index()].visits > 0);
+    }
+
+    #[test]
+    fn with_every_action_vetoed_the_plan_is_slower() {
+        // One lane: braking brings 2 too close behind, anything else the
+        // ego too close to 1 ahead.
+        let v = |id, x, speed| VehicleObservation {
+            id,
+            x,
+            speed,
+            target_speed: speed,
+            ..Default::default()
+        };
+        let mut observation = scene();
+        observation.road.lanes = 1;
+        observation.ego = v(659, 0.0, 20.0);
+        observation.neighbours.clear();
+        observation.neighbours.push(v(992, 40.0, 15.0)).unwrap();
+        observation.neighbours.push(v(712, -30.0, 20.0)).unwrap();
+        let mut planner = Toy::new(Config::default(), Ablation::default(), 3);
+        planner
+            .recall(&observation, &replies("Action: Faster", 5))
+            .unwrap();
+        let plan = planner.plan(false).unwrap();
+        assert_eq!(plan.action, Action::Slower);
+        let shield = plan.shield.unwrap();
+        assert!(shield.all_vetoed && shield.vetoes.len() == 5);
+        assert_eq!(plan.root[Action::Slower.index()].visits, 50);
+    }
+
+    #[test]
+    fn bad_shield_parameters_are_an_error_that_changes_nothing() {
+        let mut config = Config::default();
+        config.shield.rss.b_min = -1.0;
+        let mut planner = Toy::new(config, Ablation::default(), 1);
+        planner.recall(&scene(), &replies(GOOD, 5)).unwrap();
+        assert_eq!(
+            planner.plan(false).err(),
+            Some(PlanError::Shield(ShieldError::Rss(
+                crate::rss::RssError::BadParameter
+            )))
+        );
+        assert_eq!(planner.cycle(), 0);
+        // The cycle's recall is still there: the same error, not NoRecall.
+        assert_eq!(
+            planner.plan(false).err(),
+            Some(PlanError::Shield(ShieldError::Rss(
+                crate::rss::RssError::BadParameter
+            )))
+        );
     }
 
     #[test]

@@ -148,11 +148,31 @@ impl ActionSet {
     pub const ALL: ActionSet = ActionSet(0b1_1111);
     /// `IDLE`, `FASTER` and `SLOWER`: no lane change.
     pub const LONGITUDINAL: ActionSet = ActionSet(0b1_1010);
+    /// No action.
+    pub const EMPTY: ActionSet = ActionSet(0);
 
     /// The set of `actions`.
     #[must_use]
     pub fn of(actions: &[Action]) -> ActionSet {
         ActionSet(actions.iter().fold(0u8, |m, a| m | (1u8 << a.index())))
+    }
+
+    /// The set with `action` added.
+    #[must_use]
+    pub const fn with(self, action: Action) -> ActionSet {
+        ActionSet(self.0 | (1u8 << action.index()))
+    }
+
+    /// The set with `action` taken out.
+    #[must_use]
+    pub const fn without(self, action: Action) -> ActionSet {
+        ActionSet(self.0 & !(1u8 << action.index()))
+    }
+
+    /// The actions in both sets.
+    #[must_use]
+    pub const fn and(self, other: ActionSet) -> ActionSet {
+        ActionSet(self.0 & other.0)
     }
 
     /// Whether `action` is in the set.

@@ -48,6 +48,8 @@ use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
 use ctrail_core::planner::PlanningModel;
 use ctrail_core::planner::{Ablation, Planner, action_feasibility};
 use ctrail_core::relation::Pose;
+use ctrail_core::rss::RssState;
+use ctrail_core::shield::RssView;
 use ctrail_core::sim::SimError;
 use ctrail_core::sim::World;
 use ctrail_core::sim::planning::observe;
@@ -93,6 +95,15 @@ impl WorldModel for Counted {
     }
     fn actions(&self) -> ctrail_core::ActionSet {
         self.0.actions()
+    }
+}
+
+impl RssView for Counted {
+    fn ego_rss(&self) -> RssState {
+        self.0.ego_rss()
+    }
+    fn for_each_other_rss<F: FnMut(VehicleId, RssState)>(&self, visit: F) {
+        self.0.for_each_other_rss(visit);
     }
 }
 

@@ -281,6 +281,7 @@ pub fn expert_action<const N: usize>(
         rule: SelectionRule::Ucb1,
         prior: [1.0 / Action::COUNT as f32; Action::COUNT],
         trust: 0.0,
+        root: ctrail_core::ActionSet::ALL,
     };
     let mut tree: Box<Tree<EXPERT_NODES>> = Box::default();
     let mut rng = Pcg32::new(seed ^ EXPERT_STREAM, observation.sequence);

@@ -212,6 +212,7 @@ pub(crate) mod tests {
             predicted: Default::default(),
             refused_expansions: 0,
             simulations: 50,
+            shield: None,
         };
         PlanMsg::planned(EPISODE, &plan, sequence, Duration::ZERO, false)
     }

@@ -171,6 +171,7 @@ fn plan_msg() -> PlanMsg {
         predicted: Default::default(),
         refused_expansions: 0,
         simulations: 0,
+        shield: None,
     };
     PlanMsg::planned(1, &plan, 0, Duration::ZERO, false)
 }

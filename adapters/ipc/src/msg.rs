@@ -606,6 +606,8 @@ impl PlanMsg {
             predicted,
             refused_expansions: self.refused_expansions,
             simulations: self.simulations,
+            // Not on the wire yet (stream shield adds it after ipc's PlanMsg change).
+            shield: None,
         })
     }
 
@@ -915,6 +917,7 @@ mod tests {
             predicted: heapless::Vec::new(),
             refused_expansions: u32::MAX,
             simulations: 50,
+            shield: None,
         };
         for k in 0..predicted {
             p.predicted

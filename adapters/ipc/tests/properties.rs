@@ -22,6 +22,7 @@ fn plan_template() -> PlanMsg {
         predicted: Default::default(),
         refused_expansions: 0,
         simulations: 3,
+        shield: None,
     };
     PlanMsg::planned(9, &plan, 4, Duration::from_nanos(5), false)
 }

@@ -37,6 +37,13 @@ pub trait WorldModel: Clone {
     fn actions(&self) -> ActionSet {
         ActionSet::ALL
     }
+    /// Makes `into` this model one policy step after the ego executes
+    /// `action`, in `into`'s own memory: the one-step prediction of
+    /// SPEC §6.5 and §11.
+    fn predict_into(&self, into: &mut Self, action: Action) -> Transition {
+        into.clone_from(self);
+        into.step(action)
+    }
 }
 
 /// The outcome of one policy step of the world model.
@@ -162,6 +169,43 @@ struct PuctWeights {
     ties: ActionValues,
 }
 
+impl PuctWeights {
+    fn new(config: &SearchConfig, guidance: &Guidance, offered: ActionSet) -> Self {
+        let exploration =
+            select::exploration_weights(config.score, &guidance.prior, guidance.trust, offered);
+        PuctWeights {
+            exploration,
+            ties: select::tie_weights(config.score, &guidance.prior, &exploration),
+        }
+    }
+}
+
+/// The actions a node offers: at the root what the guidance allows of the
+/// model's (the shield's veto, SPEC §11), below it all the model's.
+#[derive(Clone, Copy)]
+struct Offered {
+    root: ActionSet,
+    below: ActionSet,
+}
+
+impl Offered {
+    fn new(model: ActionSet, guidance: &Guidance) -> Self {
+        let root = guidance.root.and(model);
+        Offered {
+            root: if root.is_empty() {
+                guidance.root.or_all()
+            } else {
+                root
+            },
+            below: model,
+        }
+    }
+
+    fn at(self, node: u32) -> ActionSet {
+        if node == 0 { self.root } else { self.below }
+    }
+}
+
 /// How one search picks actions inside the tree.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Guidance {
@@ -173,6 +217,12 @@ pub struct Guidance {
     /// `C_t`: how far PUCT follows `prior` (SPEC §8's blend, or the scale
     /// of paper Eq. 7's bonus).
     pub trust: f32,
+    /// The actions the root may take, of those the model offers
+    /// ([`ActionSet::ALL`]: every one): the shield's (SPEC §11). Deeper
+    /// nodes take every action the model offers. Where none of these is
+    /// offered, the root takes these all the same (`SLOWER`, when the
+    /// shield vetoed everything).
+    pub root: ActionSet,
 }
 
 /// The search tree in a fixed arena of `NODES` nodes (about 60 bytes each).
@@ -251,12 +301,10 @@ impl<const NODES: usize> Tree<NODES> {
 
         let q_scale = config.q_scale();
         let allowed = root.actions();
-        let weights =
-            select::exploration_weights(config.score, &guidance.prior, guidance.trust, allowed);
-        let puct = PuctWeights {
-            exploration: weights,
-            ties: select::tie_weights(config.score, &guidance.prior, &weights),
-        };
+        let offered = Offered::new(allowed, guidance);
+        // SPEC §8's uniform part spreads over what a node offers.
+        let puct = PuctWeights::new(config, guidance, offered.below);
+        let root_puct = PuctWeights::new(config, guidance, offered.root);
         let mut refused = 0u32;
         let mut path = [PathStep {
             node: 0,
@@ -271,7 +319,9 @@ impl<const NODES: usize> Tree<NODES> {
             let mut discount = 1.0f32;
             let mut leaf_value = 0.0f32;
             while steps < depth && discount >= config.tau {
-                let action = self.select(node, guidance.rule, &puct, config, q_scale, allowed);
+                let weights = if node == 0 { &root_puct } else { &puct };
+                let here = offered.at(node);
+                let action = self.select(node, guidance.rule, weights, config, q_scale, here);
                 let transition = model.step(action);
                 let reward = sanitise(transition.reward);
                 if let Some(slot) = path.get_mut(steps) {
@@ -304,7 +354,7 @@ impl<const NODES: usize> Tree<NODES> {
             guidance,
             config.simulations,
             refused,
-            allowed,
+            offered,
         ))
     }
 
@@ -384,7 +434,7 @@ impl<const NODES: usize> Tree<NODES> {
         guidance: &Guidance,
         simulations: u32,
         refused: u32,
-        allowed: ActionSet,
+        offered: Offered,
     ) -> SearchReport {
         let root_node = self.nodes.first().copied().unwrap_or(Node::EMPTY);
         let stats = root_node.stats();
@@ -397,12 +447,12 @@ impl<const NODES: usize> Tree<NODES> {
             };
         }
         SearchReport {
-            choice: most_visited(&stats, allowed),
+            choice: most_visited(&stats, offered.root),
             root: root_actions,
             simulations,
             refused_expansions: refused,
             nodes: u32::try_from(self.nodes.len()).unwrap_or(u32::MAX),
-            predicted: self.principal_variation(root, scratch, allowed),
+            predicted: self.principal_variation(root, scratch, offered),
         }
     }
 
@@ -413,17 +463,18 @@ impl<const NODES: usize> Tree<NODES> {
         &self,
         root: &M,
         model: &mut M,
-        allowed: ActionSet,
+        offered: Offered,
     ) -> heapless::Vec<PredictedStep, PREDICTED_STEPS> {
         let mut predicted = heapless::Vec::new();
         model.clone_from(root);
         let mut node = Some(0u32);
         for _ in 0..PREDICTED_STEPS {
+            let set = offered.at(node.unwrap_or(u32::MAX));
             let here = node
                 .and_then(|i| self.nodes.get(i as usize))
                 .filter(|n| n.visits.iter().any(|&v| v > 0));
             let (action, in_tree) = match here {
-                Some(n) => (most_visited(&n.stats(), allowed), true),
+                Some(n) => (most_visited(&n.stats(), set), true),
                 None => (Action::Idle, false),
             };
             node = here.and_then(|n| n.child(action));
@@ -657,6 +708,7 @@ mod tests {
             rule,
             prior,
             trust: 1.0,
+            root: ActionSet::ALL,
         }
     }
 
@@ -689,6 +741,43 @@ mod tests {
                     .first()
                     .is_some_and(|p| p.action == Action::Faster && p.pose.x == 2.0)
             );
+        }
+    }
+
+    #[test]
+    fn a_restricted_root_limits_only_the_root() {
+        let config = SearchConfig {
+            simulations: 100,
+            ..SearchConfig::default()
+        };
+        // LANE_LEFT into the wall is a crash: SLOWER is the better of the two.
+        let model = Line {
+            x: 0.0,
+            lane: 0,
+            wall: true,
+        };
+        let root = ActionSet::of(&[Action::LaneLeft, Action::Slower]);
+        for rule in [SelectionRule::TrustPuct, SelectionRule::Ucb1] {
+            let g = Guidance {
+                root,
+                ..guidance(rule, [0.1, 0.1, 0.1, 0.6, 0.1])
+            };
+            let report = Tree::<256>::new()
+                .search(&model, &g, &config, &mut Pcg32::seed_from_u64(6))
+                .unwrap();
+            assert_eq!(report.choice, Action::Slower, "{rule:?}");
+            let visits = report.root.map(|r| r.visits);
+            assert_eq!(visits[0] + visits[4], 100, "{rule:?}: {visits:?}");
+            // Below the root the other actions are back (the best, FASTER,
+            // where the prior points to it).
+            let second = report.predicted.get(1).map(|p| p.action);
+            assert!(
+                second.is_some_and(|a| !root.contains(a)),
+                "{rule:?}: {second:?}"
+            );
+            if rule == SelectionRule::TrustPuct {
+                assert_eq!(second, Some(Action::Faster));
+            }
         }
     }
 

@@ -24,6 +24,8 @@ use crate::mcts::{Transition, WorldModel};
 use crate::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use crate::planner::PlanningModel;
 use crate::relation::Pose;
+use crate::rss::RssState;
+use crate::shield::RssView;
 use crate::trust::KinematicState;
 use crate::{Action, ActionSet};
 
@@ -381,6 +383,32 @@ impl<const N: usize, const L: usize> WorldModel for World<N, L> {
     }
 }
 
+fn rss_state(v: &Vehicle) -> RssState {
+    RssState {
+        x: v.position.x,
+        y: v.position.y,
+        heading: v.heading,
+        speed: v.speed,
+    }
+}
+
+/// Every vehicle of the road, crashed ones too (they stand where they hit);
+/// static obstacles are not vehicles and are left to the search.
+impl<const N: usize, const L: usize> RssView for World<N, L> {
+    fn ego_rss(&self) -> RssState {
+        self.ego().map_or(RssState::default(), rss_state)
+    }
+
+    fn for_each_other_rss<F: FnMut(VehicleId, RssState)>(&self, mut visit: F) {
+        let ego = self.ego_index();
+        for (k, v) in self.vehicles().iter().enumerate() {
+            if Some(k) != ego {
+                visit(v.id, rss_state(v));
+            }
+        }
+    }
+}
+
 impl<const N: usize, const L: usize> PlanningModel for World<N, L> {
     type Error = SimError;
 
@@ -436,7 +464,7 @@ mod tests {
         // README, "The core in numbers": update it when this changes.
         let size = core::mem::size_of::<crate::planner::Planner<World>>();
         // Two worlds (the model and the search's scratch) since issue 14.
-        assert_eq!(size, 43_744, "Planner<World> is {size} bytes");
+        assert_eq!(size, 43_784, "Planner<World> is {size} bytes");
     }
     #[test]
     fn a_world_survives_the_round_trip_through_an_observation() {

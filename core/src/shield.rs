@@ -1,0 +1,487 @@
+//! The RSS safety shield at the root of each cycle's search (SPEC §11):
+//! which of the actions the scene offers would take the ego into a
+//! situation RSS calls dangerous ([`crate::rss`]), so that the search
+//! never picks one, and `SLOWER`, RSS's proper response, when all would.
+//!
+//! For each offered action the shield forks the world model into the
+//! planner's scratch model and steps it once (the one-step prediction
+//! SPEC §6.5 also makes), then compares every vehicle's predicted pair
+//! with the ego against the observed one. An action is vetoed when it
+//! makes some vehicle dangerous that was not, or leaves an existing
+//! danger's longitudinal margin `gap_lon - d_lon` smaller than `SLOWER`
+//! would. `SLOWER` is stepped first: its margins for the vehicles already
+//! dangerous are kept (at most `K` of them), so no second world is held.
+//!
+//! The search's own first expansions cannot serve as these predictions:
+//! the tree is open loop and keeps no states (each simulation re-runs the
+//! model from the root), and the set of root actions must be fixed before
+//! its first selection. So the shield costs one fork and one policy step
+//! per offered action, measured in `docs/behaviour.md`'s shield section.
+
+use crate::config::Profile;
+use crate::mcts::WorldModel;
+use crate::rss::{self, RssCheck, RssConfig, RssError, RssState};
+use crate::{Action, ActionSet, VehicleId};
+use core::fmt;
+use postcard::experimental::max_size::MaxSize;
+use serde::{Deserialize, Serialize};
+
+/// Whether the shield runs, and its RSS parameters (SPEC §11).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ShieldConfig {
+    /// Run the shield at every root (on in the `ctrail` profile, off in `paper`).
+    pub enabled: bool,
+    /// The distances' parameters.
+    pub rss: RssConfig,
+}
+
+impl ShieldConfig {
+    /// On in the `ctrail` profile, off in `paper` (the paper has no safety
+    /// layer), with SPEC's RSS defaults either way.
+    #[must_use]
+    pub fn for_profile(profile: Profile) -> Self {
+        ShieldConfig {
+            enabled: profile == Profile::Ctrail,
+            rss: RssConfig::default(),
+        }
+    }
+}
+
+impl Default for ShieldConfig {
+    fn default() -> Self {
+        Self::for_profile(Profile::Ctrail)
+    }
+}
+
+/// What the shield reads of a world model: the vehicles' RSS states.
+pub trait RssView {
+    /// The ego's state.
+    fn ego_rss(&self) -> RssState;
+    /// Calls `visit` with the id and state of every vehicle but the ego.
+    fn for_each_other_rss<F: FnMut(VehicleId, RssState)>(&self, visit: F);
+}
+
+/// Why the shield could not judge a root.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ShieldError {
+    /// Its parameters or a vehicle's state ([`RssError`]).
+    Rss(RssError),
+    /// More vehicles are dangerous in the observed state than the shield
+    /// keeps margins for (its `K`, the planner's neighbour capacity).
+    TooManyDangers,
+}
+
+impl From<RssError> for ShieldError {
+    fn from(e: RssError) -> Self {
+        ShieldError::Rss(e)
+    }
+}
+
+impl fmt::Display for ShieldError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ShieldError::Rss(e) => write!(f, "{e}"),
+            ShieldError::TooManyDangers => {
+                f.write_str("more vehicles in RSS danger than the shield keeps")
+            }
+        }
+    }
+}
+
+/// Why an action was vetoed (SPEC §11).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
+pub enum VetoReason {
+    /// The vehicle is dangerous after the action and was not before.
+    Creates,
+    /// It was dangerous and the action leaves its `gap_lon - d_lon`
+    /// smaller than `SLOWER` would.
+    Worsens,
+}
+
+impl VetoReason {
+    /// The name used in logs and JSON.
+    #[must_use]
+    pub const fn name(self) -> &'static str {
+        match self {
+            VetoReason::Creates => "creates",
+            VetoReason::Worsens => "worsens",
+        }
+    }
+}
+
+/// One vetoed action, the vehicle that caused it, and that pair's gaps and
+/// distances in the predicted state (m).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct Veto {
+    /// The vetoed action.
+    pub action: Action,
+    /// The vehicle (of the dangerous ones, the one with the smallest
+    /// longitudinal margin).
+    pub vehicle: VehicleId,
+    /// Which rule vetoed it.
+    pub reason: VetoReason,
+    /// `gap_lon`, `d_lon`, `gap_lat`, `d_lat` after the action.
+    pub check: RssCheck,
+}
+
+/// What the shield decided at one root.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, MaxSize)]
+pub struct ShieldReport {
+    /// Every vetoed action, in SPEC §1 index order.
+    pub vetoes: heapless::Vec<Veto, { Action::COUNT }>,
+    /// Every offered action was vetoed (the plan is `SLOWER`).
+    pub all_vetoed: bool,
+}
+
+impl ShieldReport {
+    /// The root actions the search may take of those `offered`: the ones
+    /// not vetoed, or `SLOWER` alone when every one was.
+    #[must_use]
+    pub fn allowed(&self, offered: ActionSet) -> ActionSet {
+        if self.all_vetoed {
+            return ActionSet::of(&[Action::Slower]);
+        }
+        self.vetoes
+            .iter()
+            .fold(offered, |set, v| set.without(v.action))
+    }
+
+    /// Whether `action` was vetoed.
+    #[must_use]
+    pub fn vetoed(&self, action: Action) -> bool {
+        self.vetoes.iter().any(|v| v.action == action)
+    }
+}
+
+/// A vehicle dangerous in the observed state, and its longitudinal
+/// margin after `SLOWER` (`None`: not in that prediction).
+type Danger = (VehicleId, Option<f32>);
+
+/// The shield's veto over the actions `root` offers (SPEC §11), forking
+/// `root` into `scratch` (overwritten) for each prediction. `K` bounds the
+/// vehicles already dangerous in the observed state.
+pub fn shield<M: WorldModel + RssView, const K: usize>(
+    root: &M,
+    scratch: &mut M,
+    config: &RssConfig,
+) -> Result<ShieldReport, ShieldError> {
+    config.validate()?;
+    let mut dangers = observed_dangers::<M, K>(root, config)?;
+    scratch.clone_from(root);
+    scratch.step(Action::Slower);
+    for (id, margin) in &mut dangers {
+        *margin = pair_of(scratch, *id, config)?.map(|c| c.lon_margin());
+    }
+    let braking = worst_danger(scratch, Action::Slower, &dangers, config)?;
+    let offered = root.actions().or_all();
+    let mut vetoes = heapless::Vec::new();
+    for action in offered.iter() {
+        let verdict = if action == Action::Slower {
+            braking
+        } else {
+            scratch.clone_from(root);
+            scratch.step(action);
+            worst_danger(scratch, action, &dangers, config)?
+        };
+        if let Some((vehicle, reason, check)) = verdict {
+            // One veto per action at most, and at most COUNT actions.
+            let _ = vetoes.push(Veto {
+                action,
+                vehicle,
+                reason,
+                check,
+            });
+        }
+    }
+    let all_vetoed = vetoes.len() == offered.len();
+    Ok(ShieldReport { vetoes, all_vetoed })
+}
+
+/// The vehicles dangerous in `root`, each with no margin yet.
+fn observed_dangers<M: RssView, const K: usize>(
+    root: &M,
+    config: &RssConfig,
+) -> Result<heapless::Vec<Danger, K>, ShieldError> {
+    let ego = root.ego_rss();
+    let mut dangers = heapless::Vec::new();
+    let mut failure = None;
+    root.for_each_other_rss(|id, state| match rss::check(&ego, &state, config) {
+        Ok(c) if c.dangerous() => {
+            if dangers.push((id, None)).is_err() {
+                failure = failure.or(Some(ShieldError::TooManyDangers));
+            }
+        }
+        Ok(_) => {}
+        Err(e) => failure = failure.or(Some(ShieldError::Rss(e))),
+    });
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(dangers),
+    }
+}
+
+/// Of the vehicles that make `action` vetoed in `predicted`, the one with
+/// the smallest longitudinal margin (the first such on ties).
+fn worst_danger<M: RssView>(
+    predicted: &M,
+    action: Action,
+    dangers: &[Danger],
+    config: &RssConfig,
+) -> Result<Option<(VehicleId, VetoReason, RssCheck)>, ShieldError> {
+    let ego = predicted.ego_rss();
+    let mut worst: Option<(VehicleId, VetoReason, RssCheck)> = None;
+    let mut failure = None;
+    predicted.for_each_other_rss(|id, state| {
+        let after = match rss::check(&ego, &state, config) {
+            Ok(c) if c.dangerous() => c,
+            Ok(_) => return,
+            Err(e) => {
+                failure = failure.or(Some(e));
+                return;
+            }
+        };
+        let reason = match dangers.iter().find(|(d, _)| *d == id) {
+            None => VetoReason::Creates,
+            // SPEC §11: an existing danger may stay, no worse than braking.
+            Some((_, Some(braking)))
+                if action != Action::Slower && after.lon_margin() < *braking =>
+            {
+                VetoReason::Worsens
+            }
+            Some(_) => return,
+        };
+        if worst.is_none_or(|(_, _, w)| after.lon_margin() < w.lon_margin()) {
+            worst = Some((id, reason, after));
+        }
+    });
+    match failure {
+        Some(e) => Err(ShieldError::Rss(e)),
+        None => Ok(worst),
+    }
+}
+
+/// The ego's pair with vehicle `id` in `model`, if `id` is there.
+fn pair_of<M: RssView>(
+    model: &M,
+    id: VehicleId,
+    config: &RssConfig,
+) -> Result<Option<RssCheck>, RssError> {
+    let mut state = None;
+    model.for_each_other_rss(|other, s| {
+        if other == id && state.is_none() {
+            state = Some(s);
+        }
+    });
+    state
+        .map(|s| rss::check(&model.ego_rss(), &s, config))
+        .transpose()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mcts::Transition;
+    use crate::relation::Pose;
+
+    /// Cars on a straight road, one second a step: the ego's `FASTER` and
+    /// `SLOWER` change its speed by 5 m/s, a lane change is instant and
+    /// stays on the road; the others keep lane and speed.
+    #[derive(Clone, Debug)]
+    struct Road {
+        lanes: i32,
+        ego: (f32, i32, f32),
+        others: heapless::Vec<(VehicleId, f32, i32, f32), 4>,
+    }
+
+    impl WorldModel for Road {
+        fn step(&mut self, action: Action) -> Transition {
+            let (x, lane, speed) = &mut self.ego;
+            match action {
+                Action::LaneLeft if *lane > 0 => *lane -= 1,
+                Action::LaneRight if *lane + 1 < self.lanes => *lane += 1,
+                Action::Faster => *speed += 5.0,
+                Action::Slower => *speed -= 5.0,
+                _ => {}
+            }
+            *x += *speed;
+            for (_, x, _, speed) in &mut self.others {
+                *x += *speed;
+            }
+            Transition {
+                reward: 0.5,
+                terminal: false,
+            }
+        }
+
+        fn ego_pose(&self) -> Pose {
+            Pose {
+                x: self.ego.0,
+                y: 4.0 * self.ego.1 as f32,
+                heading: 0.0,
+            }
+        }
+    }
+
+    fn state(x: f32, lane: i32, speed: f32) -> RssState {
+        RssState {
+            x,
+            y: 4.0 * lane as f32,
+            heading: 0.0,
+            speed,
+        }
+    }
+
+    impl RssView for Road {
+        fn ego_rss(&self) -> RssState {
+            state(self.ego.0, self.ego.1, self.ego.2)
+        }
+        fn for_each_other_rss<F: FnMut(VehicleId, RssState)>(&self, mut visit: F) {
+            for &(id, x, lane, speed) in &self.others {
+                visit(id, state(x, lane, speed));
+            }
+        }
+    }
+
+    /// The shield over `world`, forking into a scratch copy.
+    fn judge<M: WorldModel + RssView>(
+        world: &M,
+        config: &RssConfig,
+    ) -> Result<ShieldReport, ShieldError> {
+        shield::<M, 8>(world, &mut world.clone(), config)
+    }
+
+    fn road(lanes: i32, ego: (f32, i32, f32), others: &[(VehicleId, f32, i32, f32)]) -> Road {
+        Road {
+            lanes,
+            ego,
+            others: others.iter().copied().collect(),
+        }
+    }
+
+    fn vetoed(report: &ShieldReport) -> heapless::Vec<(Action, VehicleId, VetoReason), 5> {
+        report
+            .vetoes
+            .iter()
+            .map(|v| (v.action, v.vehicle, v.reason))
+            .collect()
+    }
+
+    #[test]
+    fn speeding_up_behind_a_car_is_vetoed_and_the_rest_is_left() {
+        // 40 m gap at 20 m/s each: d_lon 22 m now; FASTER's next step has
+        // a 35 m gap against d_lon(25, 20) = 44.1 m.
+        let world = road(3, (0.0, 1, 20.0), &[(7, 45.0, 1, 20.0)]);
+        let report = judge(&world, &RssConfig::default()).unwrap();
+        assert_eq!(
+            vetoed(&report).as_slice(),
+            [(Action::Faster, 7, VetoReason::Creates)]
+        );
+        let veto = report.vetoes[0];
+        assert_eq!(veto.check.gap_lon, 35.0);
+        assert!(veto.check.d_lon > veto.check.gap_lon && veto.check.gap_lat < veto.check.d_lat);
+        assert!(!report.all_vetoed);
+        assert!(!report.allowed(world.actions()).contains(Action::Faster));
+        assert_eq!(report.allowed(world.actions()).len(), 4);
+    }
+
+    #[test]
+    fn an_existing_danger_may_only_be_left_or_braked_out_of() {
+        // 25 m behind a car 10 m/s slower: dangerous already. IDLE and
+        // FASTER close in more than SLOWER does; the lane changes leave.
+        let world = road(3, (0.0, 1, 30.0), &[(4, 30.0, 1, 20.0)]);
+        let report = judge(&world, &RssConfig::default()).unwrap();
+        assert_eq!(
+            vetoed(&report).as_slice(),
+            [
+                (Action::Idle, 4, VetoReason::Worsens),
+                (Action::Faster, 4, VetoReason::Worsens)
+            ]
+        );
+        assert_eq!(
+            report.allowed(world.actions()),
+            ActionSet::of(&[Action::LaneLeft, Action::LaneRight, Action::Slower])
+        );
+    }
+
+    #[test]
+    fn when_every_action_is_vetoed_only_slower_is_left() {
+        // One lane; braking brings the follower (id 2) too close, keeping
+        // speed or speeding up brings the ego too close to the leader (1).
+        let world = road(
+            1,
+            (0.0, 0, 20.0),
+            &[(1, 40.0, 0, 15.0), (2, -30.0, 0, 20.0)],
+        );
+        let report = judge(&world, &RssConfig::default()).unwrap();
+        assert!(report.all_vetoed);
+        assert_eq!(
+            report.allowed(world.actions()),
+            ActionSet::of(&[Action::Slower])
+        );
+        assert_eq!(report.vetoes.len(), 5);
+        let slower = report.vetoes.iter().find(|v| v.action == Action::Slower);
+        assert_eq!(
+            slower.map(|v| (v.vehicle, v.reason)),
+            Some((2, VetoReason::Creates))
+        );
+    }
+
+    #[test]
+    fn the_worst_of_several_dangerous_vehicles_is_reported() {
+        // Two slower leaders in the ego's lane; the nearer is the worse.
+        let world = road(1, (0.0, 0, 30.0), &[(8, 60.0, 0, 20.0), (9, 45.0, 0, 20.0)]);
+        let report = judge(&world, &RssConfig::default()).unwrap();
+        let faster = report.vetoes.iter().find(|v| v.action == Action::Faster);
+        assert_eq!(faster.map(|v| v.vehicle), Some(9));
+        // Both are dangerous already: a shield that keeps one margin refuses.
+        assert_eq!(
+            shield::<Road, 1>(&world, &mut world.clone(), &RssConfig::default()),
+            Err(ShieldError::TooManyDangers)
+        );
+    }
+
+    #[test]
+    fn only_offered_actions_are_judged_and_bad_parameters_are_errors() {
+        #[derive(Clone, Debug)]
+        struct Longitudinal(Road);
+        impl WorldModel for Longitudinal {
+            fn step(&mut self, action: Action) -> Transition {
+                self.0.step(action)
+            }
+            fn ego_pose(&self) -> Pose {
+                self.0.ego_pose()
+            }
+            fn actions(&self) -> ActionSet {
+                ActionSet::LONGITUDINAL
+            }
+        }
+        impl RssView for Longitudinal {
+            fn ego_rss(&self) -> RssState {
+                self.0.ego_rss()
+            }
+            fn for_each_other_rss<F: FnMut(VehicleId, RssState)>(&self, visit: F) {
+                self.0.for_each_other_rss(visit);
+            }
+        }
+        let world = Longitudinal(road(3, (0.0, 1, 20.0), &[]));
+        let report = judge(&world, &RssConfig::default()).unwrap();
+        assert_eq!(report.allowed(world.actions()), ActionSet::LONGITUDINAL);
+        assert!(report.vetoes.is_empty());
+        let bad = RssConfig {
+            b_lat: 0.0,
+            ..RssConfig::default()
+        };
+        assert_eq!(
+            judge(&world, &bad),
+            Err(ShieldError::Rss(RssError::BadParameter))
+        );
+        let mut nan = road(3, (0.0, 1, 20.0), &[(3, f32::NAN, 1, 20.0)]);
+        assert_eq!(
+            judge(&nan, &RssConfig::default()),
+            Err(ShieldError::Rss(RssError::NonFinite))
+        );
+        nan.others.clear();
+        assert!(judge(&nan, &RssConfig::default()).is_ok());
+    }
+}
