@@ -7,6 +7,7 @@
 //!
 //! The ego's driver is C-TRAIL's planner or a baseline ([`EgoDriver`]).
 
+use crate::fault::{CrashFault, FaultTracker};
 use crate::llm::{LlmBackend, LlmFault, LlmRequest};
 use crate::metrics::{
     EpisodeScore, EpisodeScorer, Odometer, Path, constant_velocity, planned_path,
@@ -217,9 +218,41 @@ pub struct EpisodeLog {
     pub off_road: bool,
     /// Its closed- and open-loop figures (SPEC §9).
     pub score: EpisodeScore,
+    /// Who caused the crash, if the ego crashed (issue 12's at-fault measure).
+    pub fault: Option<CrashFault>,
 }
 
 impl EpisodeLog {
+    /// Actions the shield vetoed over the episode (SPEC §11; 0 with it off).
+    #[must_use]
+    pub fn vetoes(&self) -> u32 {
+        self.score.vetoes.unwrap_or(0)
+    }
+
+    /// Steps whose plan had at least one action vetoed.
+    #[must_use]
+    pub fn veto_cycles(&self) -> usize {
+        self.steps
+            .iter()
+            .filter(|s| {
+                s.cycle
+                    .plan
+                    .shield
+                    .as_ref()
+                    .is_some_and(|r| !r.vetoes.is_empty())
+            })
+            .count()
+    }
+
+    /// Steps whose every action was vetoed (the plan was `SLOWER`).
+    #[must_use]
+    pub fn all_vetoed_cycles(&self) -> usize {
+        self.steps
+            .iter()
+            .filter(|s| s.cycle.plan.shield.as_ref().is_some_and(|r| r.all_vetoed))
+            .count()
+    }
+
     /// Steps whose plan ran degraded.
     #[must_use]
     pub fn degraded_steps(&self) -> usize {
@@ -357,7 +390,7 @@ pub fn run_episode(
     mut on_step: impl FnMut(&StepRecord),
 ) -> Result<EpisodeLog, EpisodeError> {
     let mut steps = Vec::new();
-    let (initial, score) = drive(config, backend, |record| {
+    let (initial, score, fault) = drive(config, backend, |record| {
         on_step(&record);
         steps.push(record);
     })?;
@@ -369,6 +402,7 @@ pub fn run_episode(
         crashed: score.crashed,
         off_road: score.off_road,
         score,
+        fault,
     })
 }
 
@@ -381,7 +415,7 @@ pub fn score_episode(
     config: &EpisodeConfig,
     backend: &mut dyn LlmBackend,
 ) -> Result<EpisodeScore, EpisodeError> {
-    drive(config, backend, |_| {}).map(|(_, score)| score)
+    drive(config, backend, |_| {}).map(|(_, score, _)| score)
 }
 
 /// The ego's position, speed and acceleration among `vehicles`.
@@ -430,12 +464,13 @@ fn arrived(world: &EpisodeWorld) -> Option<bool> {
 
 /// The closed loop itself: every step plan (or the baseline's action),
 /// score the cycle against the reference's forecast, act, update; `keep`
-/// takes each planned step's record.
+/// takes each planned step's record. Returns the initial observation, the
+/// score and, after a crash of the ego, who caused it.
 fn drive(
     config: &EpisodeConfig,
     backend: &mut dyn LlmBackend,
     mut keep: impl FnMut(StepRecord),
-) -> Result<(Observation, EpisodeScore), EpisodeError> {
+) -> Result<(Observation, EpisodeScore, Option<CrashFault>), EpisodeError> {
     if config.driver == EgoDriver::Idm {
         return Err(EpisodeError::Driver(config.driver));
     }
@@ -451,6 +486,7 @@ fn drive(
     let mut odometer = Odometer::new(start);
     let dt = 1.0 / f32::from(world.config().policy_frequency.max(1));
     let mut observation = initial.clone();
+    let mut faults: FaultTracker = FaultTracker::new();
 
     for step in 0..config.steps {
         let cycle = match config.driver {
@@ -481,6 +517,7 @@ fn drive(
         }
 
         let action = cycle.as_ref().map_or(Action::Idle, |c| c.plan.action);
+        faults.record(&world);
         let outcome = world.step_watched(action, |_, vehicles| {
             if let Some((p, speed, accel)) = ego_frame(vehicles, ego_index) {
                 scorer.frame(p, speed, accel);
@@ -517,10 +554,14 @@ fn drive(
             break;
         }
     }
+    let fault = scorer
+        .crashed()
+        .then(|| faults.judge(&world, &config.core.shield.rss));
+    scorer.fault(fault.is_some_and(|f| f.ego_at_fault));
     let score = scorer
         .finish(config.seed, odometer.distance, arrived(&world))
         .map_err(|_| EpisodeError::Sim(SimError::NonFinite))?;
-    Ok((initial, score))
+    Ok((initial, score, fault))
 }
 
 fn ms(d: Duration) -> f64 {

@@ -15,6 +15,7 @@ pub mod cycle_input;
 pub mod dataset;
 pub mod episode;
 pub mod eval;
+pub mod fault;
 pub mod llm;
 pub mod metrics;
 pub mod prompt;

@@ -67,8 +67,9 @@ pub struct EpisodeScore {
     pub spread_cycles: u32,
     /// Cycles planned degraded (UCB1 fallback).
     pub degraded: u32,
-    /// Crashes the ego caused (the shield stream's at-fault measure);
-    /// `None` until it is measured.
+    /// Crashes the ego caused (0 or 1: [`crate::fault`]'s at-fault
+    /// measure on the simulator's true states); `None` where it is not
+    /// measured (log replay).
     pub at_fault_crashes: Option<u32>,
     /// Root actions the safety shield vetoed over the episode; `None`
     /// without the shield.
@@ -147,6 +148,8 @@ pub struct EpisodeScorer {
     trust: Vec<f64>,
     spread: (f64, u32),
     degraded: u32,
+    at_fault_crashes: Option<u32>,
+    vetoes: Option<u32>,
 }
 
 impl EpisodeScorer {
@@ -169,6 +172,8 @@ impl EpisodeScorer {
             trust: Vec::new(),
             spread: (0.0, 0),
             degraded: 0,
+            at_fault_crashes: None,
+            vetoes: None,
         }
     }
 
@@ -223,6 +228,29 @@ impl EpisodeScorer {
         if plan.degraded.is_some() {
             self.degraded = self.degraded.saturating_add(1);
         }
+        self.shield(plan);
+    }
+
+    /// The cycle's vetoes (SPEC §11): counted from the first plan the
+    /// shield judged, so an episode without it keeps `None`.
+    fn shield(&mut self, plan: &Plan) {
+        if let Some(report) = &plan.shield {
+            let n = u32::try_from(report.vetoes.len()).unwrap_or(u32::MAX);
+            self.vetoes = Some(self.vetoes.unwrap_or(0).saturating_add(n));
+        }
+    }
+
+    /// Whether the ego has crashed so far.
+    #[must_use]
+    pub fn crashed(&self) -> bool {
+        self.crashed
+    }
+
+    /// The at-fault measure (issue 12, [`crate::fault`]) was taken: the
+    /// episode counts one at-fault crash when the ego crashed and
+    /// `ego_at_fault`, else none.
+    pub fn fault(&mut self, ego_at_fault: bool) {
+        self.at_fault_crashes = Some(u32::from(self.crashed && ego_at_fault));
     }
 
     /// The episode's score: `progress_ref` is the reference driver's
@@ -288,8 +316,8 @@ impl EpisodeScorer {
             spread_cycles: self.spread.1,
             trust: self.trust,
             degraded: self.degraded,
-            at_fault_crashes: None,
-            vetoes: None,
+            at_fault_crashes: self.at_fault_crashes,
+            vetoes: self.vetoes,
         })
     }
 }

@@ -132,6 +132,55 @@ fn run_with_no_flags_is_offline_and_writes_its_log_and_figures() {
 }
 
 #[test]
+fn the_shield_is_on_by_default_off_on_request_and_off_in_the_paper_profile() {
+    let tmp = TempDir::new("shield");
+    let plans_shield = |flags: &[&str], name: &str| {
+        let dir = tmp.0.join(name);
+        let mut args = vec!["run", "--steps", "3", "--seed", "4"];
+        args.extend_from_slice(flags);
+        let out = ctrail_into(&args, &dir);
+        let (stdout, stderr) = text(&out);
+        assert!(out.status.success(), "{stdout}\n{stderr}");
+        let summary = stdout.lines().find(|l| l.starts_with("shield ")).unwrap();
+        let log = run_json(&dir);
+        let shields: Vec<Value> = log["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["plan"]["shield"].clone())
+            .collect();
+        (summary.to_owned(), shields)
+    };
+    let (summary, on) = plans_shield(&[], "on");
+    assert!(summary.contains("vetoes in"), "{summary}");
+    assert_eq!(on.len(), 3);
+    for report in &on {
+        assert!(
+            report["vetoes"].is_array() && report["all_vetoed"].is_boolean(),
+            "{report}"
+        );
+    }
+    for (flags, name) in [
+        (&["--shield", "off"][..], "off"),
+        (&["--profile", "paper"][..], "paper"),
+    ] {
+        let (summary, off) = plans_shield(flags, name);
+        assert!(summary.starts_with("shield   off"), "{name}: {summary}");
+        assert!(off.iter().all(Value::is_null), "{name}: {off:?}");
+    }
+    let (_, forced) = plans_shield(&["--profile", "paper", "--shield", "on"], "paper-on");
+    assert!(forced.iter().all(Value::is_object));
+    // `both` is eval's grid axis: a single run refuses it.
+    let out = ctrail_into(
+        &["run", "--steps", "1", "--shield", "both"],
+        &tmp.0.join("both"),
+    );
+    let (stdout, stderr) = text(&out);
+    assert!(!out.status.success(), "{stdout}");
+    assert!(stderr.contains("--shield both"), "{stderr}");
+}
+
+#[test]
 fn run_against_a_dead_server_completes_with_degraded_steps() {
     let tmp = TempDir::new("dead");
     let out_dir = tmp.0.join("out");

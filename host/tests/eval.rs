@@ -258,6 +258,42 @@ fn one_cell_runs_from_the_library() {
 }
 
 #[test]
+fn the_shield_axis_runs_each_planner_with_the_shield_on_and_off() {
+    let g = Grid {
+        methods: vec![Method::ConstantVelocity, Method::CTrail],
+        advice: vec![Advice::Truthful],
+        shields: vec![ShieldSetting::On, ShieldSetting::Off],
+        seeds: 2,
+        episodes: 1,
+        steps: Some(4),
+        ..grid(vec![HIGHWAY])
+    };
+    let eval = run(&g, None, 2, None);
+    let mut seen = (0, 0);
+    for s in &eval.seeds {
+        for e in &s.episodes {
+            // At-fault is measured on every simulated episode.
+            assert!(e.at_fault_crashes.is_some(), "{:?}", s.cell);
+            assert!(e.at_fault_crashes <= Some(u32::from(e.crashed)));
+        }
+        let vetoes: Vec<Option<u32>> = s.episodes.iter().map(|e| e.vetoes).collect();
+        match (s.cell.method, s.cell.shield) {
+            (Method::CTrail, Some(true)) => {
+                seen.0 += 1;
+                assert!(vetoes.iter().all(Option::is_some), "{vetoes:?}");
+            }
+            (Method::CTrail, Some(false)) => {
+                seen.1 += 1;
+                assert!(vetoes.iter().all(Option::is_none), "{vetoes:?}");
+            }
+            (Method::ConstantVelocity, None) => assert!(vetoes.iter().all(Option::is_none)),
+            other => panic!("unexpected cell {other:?}"),
+        }
+    }
+    assert_eq!(seen, (2, 2));
+}
+
+#[test]
 fn a_grid_that_cannot_run_says_why() {
     let g = grid(vec![Environment::HighD]);
     match evaluate(&g, None, &synthetic, "synthetic", 2, None, &|| {}) {
@@ -271,14 +307,6 @@ fn a_grid_that_cannot_run_says_why() {
     };
     match evaluate(&g, None, &failing, "x", 2, None, &|| {}) {
         Err(e @ EvalError::Backend(_)) => assert!(e.to_string().contains("no model")),
-        other => panic!("{:?}", other.map(|e| e.cells.len())),
-    }
-    let g = Grid {
-        shields: vec![ShieldSetting::On],
-        ..grid(vec![HIGHWAY])
-    };
-    match evaluate(&g, None, &synthetic, "synthetic", 2, None, &|| {}) {
-        Err(e @ EvalError::NoShield) => assert!(e.to_string().contains("--shield")),
         other => panic!("{:?}", other.map(|e| e.cells.len())),
     }
     assert!(!Setting::Unseen.applies_to(Scenario::Merge));

@@ -24,6 +24,7 @@ pub struct BridgeArgs {
 /// standard input or output fails. A bad request is not an error: it is
 /// answered with one.
 pub fn run(args: &BridgeArgs) -> Result<(), CliError> {
+    args.planner.one_shield()?;
     let file = args.planner.file_config()?;
     let episode = planner_config(&args.planner, &file);
     let mut llm = backend(&args.planner, &file, &episode)?;

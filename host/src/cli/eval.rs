@@ -8,7 +8,7 @@
 use super::eval_report;
 use super::replay::{DatasetArg, sample_folder};
 use super::run::{Backend, PlannerArgs, backend, planner_config};
-use super::{CliError, ScenarioArg, WorldModelArg, config, repository_file};
+use super::{CliError, ScenarioArg, ShieldArg, WorldModelArg, config, repository_file};
 use clap::{Args, Subcommand, ValueEnum};
 use ctrail_core::config::Profile;
 use ctrail_core::observation::Scenario;
@@ -101,19 +101,6 @@ pub enum AdvisorArg {
     Expert,
 }
 
-/// The shield axis as the command line names it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum ShieldArg {
-    /// As each method's profile says.
-    Profile,
-    /// On for every planner.
-    On,
-    /// Off for every planner.
-    Off,
-    /// Both on and off.
-    Both,
-}
-
 /// A named grid.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum GridArg {
@@ -164,9 +151,6 @@ pub struct EvalArgs {
     /// the car sees) or simulator (an exact copy: the oracle setting).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub world_model: Vec<WorldModelArg>,
-    /// The safety shield: profile, on, off or both.
-    #[arg(long, value_enum)]
-    pub shield: Option<ShieldArg>,
     /// Shares of aggressive NPCs (the paper's robustness test: 0.3), e.g.
     /// 0,0.3; 0 is highway-env's own traffic.
     #[arg(long, value_name = "SHARE", value_delimiter = ',')]
@@ -379,7 +363,8 @@ fn grid_of(args: &EvalArgs) -> Result<Grid, CliError> {
             .map(|&w| WorldModelSource::from(w))
             .collect();
     }
-    if let Some(shield) = args.shield {
+    // The planner flags' --shield is the grid's shield axis here.
+    if let Some(shield) = args.planner.shield {
         grid.shields = match shield {
             ShieldArg::Profile => vec![ShieldSetting::Profile],
             ShieldArg::On => vec![ShieldSetting::On],
@@ -413,8 +398,8 @@ fn grid_of(args: &EvalArgs) -> Result<Grid, CliError> {
 }
 
 /// The planner flags `ctrail bridge` gets for a highway-env episode: the
-/// ones given to `ctrail eval`, except the seed (each episode has its own)
-/// and the ablations (each method sets its own).
+/// ones given to `ctrail eval`, except the seed (each episode has its own),
+/// the ablations and the shield (each cell sets its own).
 fn bridge_flags(p: &PlannerArgs) -> Vec<String> {
     let mut flags = Vec::new();
     let mut push = |name: &str, value: Option<String>| {

@@ -69,6 +69,33 @@ impl From<ProfileArg> for Profile {
     }
 }
 
+/// The RSS safety shield's switch (SPEC §11).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ShieldArg {
+    /// As the profile (and the file's `[shield] enabled`) says: on under
+    /// `ctrail`, off under `paper`.
+    Profile,
+    /// Veto the root actions that create or worsen an RSS danger.
+    On,
+    /// Search every action the scene offers (the paper's planner).
+    Off,
+    /// `ctrail eval` only: every planner cell with the shield on and off.
+    Both,
+}
+
+impl ShieldArg {
+    /// The shield's state where the flag fixes one (`on`, `off`); `None`
+    /// where the profile decides (`profile`, and `both`: eval's axis).
+    #[must_use]
+    pub const fn fixed(self) -> Option<bool> {
+        match self {
+            ShieldArg::On => Some(true),
+            ShieldArg::Off => Some(false),
+            ShieldArg::Profile | ShieldArg::Both => None,
+        }
+    }
+}
+
 /// What the planner's search simulates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Deserialize)]
 #[serde(rename_all = "lowercase")]

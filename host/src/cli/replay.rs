@@ -298,6 +298,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), CliError> {
                 .map_or(String::new(), ToString::to_string)
         );
     }
+    args.planner.one_shield()?;
     let file = args.planner.file_config()?;
     let mut episode = planner_config(&args.planner, &file);
     episode.steps = args.steps.or(file.episode.steps).unwrap_or(episode.steps);

@@ -5,7 +5,9 @@
 
 use super::config::{self, FileConfig, ScenePreset};
 use super::figures::{self, Snapshot};
-use super::{CliError, ProfileArg, ScenarioArg, WorldModelArg, io_error, median, with_aggressive};
+use super::{
+    CliError, ProfileArg, ScenarioArg, ShieldArg, WorldModelArg, io_error, median, with_aggressive,
+};
 use clap::Args;
 use ctrail_core::config::Profile;
 use ctrail_core::observation::Scenario;
@@ -99,6 +101,12 @@ pub struct PlannerArgs {
     /// LLM sampling temperature [default: 0.7].
     #[arg(long)]
     pub temperature: Option<f32>,
+    /// The RSS safety shield at the root of every search (SPEC §11):
+    /// profile, on, off, or (`ctrail eval` only) both [default: profile,
+    /// i.e. the file's `[shield] enabled`, else on under profile ctrail and
+    /// off under paper].
+    #[arg(long, value_enum)]
+    pub shield: Option<ShieldArg>,
     /// Ablation: trust fixed at 1 (also `without_trust` in the file).
     #[arg(long)]
     pub without_trust: bool,
@@ -125,6 +133,20 @@ impl PlannerArgs {
             None => Ok(FileConfig::for_profile(profile.unwrap_or_default())),
         }
     }
+
+    /// Refuses `--shield both`, which only `ctrail eval` (a grid) can run.
+    ///
+    /// # Errors
+    /// When `--shield both` was given.
+    pub fn one_shield(&self) -> Result<(), CliError> {
+        if self.shield == Some(ShieldArg::Both) {
+            return Err(CliError(
+                "--shield both is an axis of ctrail eval's grid; here take on, off or profile"
+                    .to_owned(),
+            ));
+        }
+        Ok(())
+    }
 }
 
 fn parse_seconds(text: &str) -> Result<Duration, String> {
@@ -143,6 +165,7 @@ fn parse_seconds(text: &str) -> Result<Duration, String> {
 /// # Errors
 /// When the aggressive share is not in `[0, 1]`.
 pub fn episode_config(args: &RunArgs, file: &FileConfig) -> Result<EpisodeConfig, CliError> {
+    args.planner.one_shield()?;
     let e = &file.episode;
     let defaults = EpisodeConfig::default();
     let mut scene = match e.scene {
@@ -178,6 +201,9 @@ pub fn planner_config(args: &PlannerArgs, file: &FileConfig) -> EpisodeConfig {
     let samples = args.samples.unwrap_or(file.core.samples).max(1);
     let mut core = file.core;
     core.samples = samples;
+    if let Some(on) = args.shield.and_then(ShieldArg::fixed) {
+        core.shield.enabled = on;
+    }
     EpisodeConfig {
         seed: args.seed.or(e.seed).unwrap_or(defaults.seed),
         samples: usize::from(samples),
@@ -296,8 +322,7 @@ pub fn backend(
 }
 
 /// The table's header.
-pub const HEADER: &str =
-    "step  action        C_t  c_llm  c_kin    RPA  reward  degraded          LLM ms  faults";
+pub const HEADER: &str = "step  action        C_t  c_llm  c_kin    RPA  reward  degraded          LLM ms  faults  vetoed";
 
 /// One row of the table.
 #[must_use]
@@ -327,10 +352,27 @@ pub fn row(s: &StepRecord) -> String {
             faults.join(", ")
         },
     );
+    line.push_str("  ");
+    line.push_str(&vetoed(s));
     if s.crashed {
         line.push_str("  CRASH");
     }
     line
+}
+
+/// The actions the shield vetoed this step, each with the vehicle that
+/// caused it (`FASTER:12,IDLE:12`), `-` for none, `off` with the shield off.
+fn vetoed(s: &StepRecord) -> String {
+    match &s.cycle.plan.shield {
+        None => "off".to_owned(),
+        Some(r) if r.vetoes.is_empty() => "-".to_owned(),
+        Some(r) => r
+            .vetoes
+            .iter()
+            .map(|v| format!("{}:{}", v.action.name(), v.vehicle))
+            .collect::<Vec<_>>()
+            .join(","),
+    }
 }
 
 /// The lines after the table: ADE, FDE, SR, success, latency medians.
@@ -368,6 +410,7 @@ pub fn summary(log: &EpisodeLog) -> Vec<String> {
             format!(" ({})", reasons.join(", "))
         }
     ));
+    lines.push(shield_summary(log));
     let m = |f: fn(&StepRecord) -> f64| median(log.steps.iter().map(f));
     lines.push(format!(
         "latency  medians per step: LLM {:.1} ms, recall {:.2} ms, plan {:.1} ms, update {:.2} ms",
@@ -377,6 +420,29 @@ pub fn summary(log: &EpisodeLog) -> Vec<String> {
         m(|s| s.cycle.latency.update_ms),
     ));
     lines
+}
+
+/// The shield's line of the summary: vetoes and cycles with one, and who
+/// caused a crash (issue 12's at-fault measure).
+fn shield_summary(log: &EpisodeLog) -> String {
+    let fault = match log.fault {
+        Some(f) if f.ego_at_fault => ", the crash the ego's fault".to_owned(),
+        Some(f) => format!(
+            ", the crash another's fault (vehicle {})",
+            f.partner.map_or("-".to_owned(), |id| id.to_string())
+        ),
+        None => String::new(),
+    };
+    if !log.config.core.shield.enabled {
+        return format!("shield   off{fault}");
+    }
+    format!(
+        "shield   {} vetoes in {} of {} steps ({} with every action vetoed){fault}",
+        log.vetoes(),
+        log.veto_cycles(),
+        log.steps.len(),
+        log.all_vetoed_cycles()
+    )
 }
 
 /// Re-steps the episode's scene with the logged actions, for the figure:
@@ -417,13 +483,18 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     fs::create_dir_all(&out).map_err(|e| io_error(&out, &e))?;
 
     println!(
-        "ctrail run: {}, seed {}, {} steps, M = {}, LLM {}, world model {:?}",
+        "ctrail run: {}, seed {}, {} steps, M = {}, LLM {}, world model {:?}, shield {}",
         episode.scenario.name(),
         episode.seed,
         episode.steps,
         episode.samples,
         backend.as_dyn().name(),
-        episode.world_model
+        episode.world_model,
+        if episode.core.shield.enabled {
+            "on"
+        } else {
+            "off"
+        }
     );
     println!("{HEADER}");
     let bar = ProgressBar::new(u64::from(episode.steps));

@@ -45,6 +45,7 @@ pub struct ServeArgs {
 /// When the configuration is wrong, the LLM back-end cannot start, or
 /// iceoryx2 fails.
 pub fn run(args: &ServeArgs) -> Result<(), CliError> {
+    args.planner.one_shield()?;
     let file = args.planner.file_config()?;
     let episode = EpisodeConfig {
         world_model: WorldModelSource::Observation,

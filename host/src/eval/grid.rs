@@ -185,11 +185,11 @@ impl Profiles {
         }
     }
 
-    /// Whether `profile` turns the safety shield on (none before the
-    /// shield, issue 12, lands).
+    /// Whether `profile` turns the safety shield on (SPEC §11: `ctrail`
+    /// does, `paper` does not, unless the file's `[shield]` says otherwise).
     #[must_use]
-    pub const fn shield_on(&self, _profile: Profile) -> bool {
-        false
+    pub const fn shield_on(&self, profile: Profile) -> bool {
+        self.of(profile).shield.enabled
     }
 }
 

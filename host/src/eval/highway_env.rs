@@ -16,7 +16,7 @@ use std::path::PathBuf;
 /// How to run an episode in the real highway-env: `python` runs `script`
 /// (`adapters/highway_env/drive.py`), which starts `ctrail` as its bridge
 /// with `bridge_flags` (the planner's flags: LLM, samples, configuration
-/// file) and the method's ablation flag, and writes its `drive.json` under
+/// file), the cell's `--shield` and the method's ablation flag, and writes its `drive.json` under
 /// `work`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HighwayEnvRunner {
@@ -33,7 +33,8 @@ pub struct HighwayEnvRunner {
 }
 
 impl HighwayEnvRunner {
-    /// One episode's closed-loop score, read from `drive.json`.
+    /// One episode's closed-loop score, read from `drive.json`; `shield`
+    /// is the cell's (SPEC §11).
     ///
     /// # Errors
     /// When drive.py cannot run or its log cannot be read.
@@ -43,6 +44,7 @@ impl HighwayEnvRunner {
         method: Method,
         scene: u64,
         steps: u32,
+        shield: bool,
         metrics: &MetricsConfig,
     ) -> Result<EpisodeScore, String> {
         let out = self.work.join(format!(
@@ -61,7 +63,8 @@ impl HighwayEnvRunner {
             .arg("--out")
             .arg(&out)
             .arg("--")
-            .args(&self.bridge_flags);
+            .args(&self.bridge_flags)
+            .args(["--shield", if shield { "on" } else { "off" }]);
         let ablation = method.ablation();
         for (on, flag) in [
             (ablation.without_trust, "--without-trust"),

@@ -35,9 +35,6 @@ pub enum EvalError {
     HighwayEnv(Cell, u64, String),
     /// The LLM back-end could not be made.
     Backend(String),
-    /// The grid asks for the safety shield, which this build does not have
-    /// yet (issue 12).
-    NoShield,
 }
 
 impl fmt::Display for EvalError {
@@ -52,9 +49,6 @@ impl fmt::Display for EvalError {
             }
             EvalError::HighwayEnv(c, scene, why) => write!(f, "{} seed {scene}: {why}", name(c)),
             EvalError::Backend(e) => write!(f, "LLM back-end: {e}"),
-            EvalError::NoShield => f.write_str(
-                "--shield on: the safety shield (issue 12) is not in this build yet; use --shield off",
-            ),
         }
     }
 }
@@ -92,18 +86,17 @@ pub struct Harness<'a> {
 
 impl Harness<'_> {
     /// The episode `cell` runs with scene (or planner) seed `scene`.
-    ///
-    /// # Errors
-    /// [`EvalError::NoShield`] for a cell with the shield on.
-    pub fn episode_config(&self, cell: &Cell, scene: u64) -> Result<EpisodeConfig, EvalError> {
+    #[must_use]
+    pub fn episode_config(&self, cell: &Cell, scene: u64) -> EpisodeConfig {
         let g = self.grid;
         let mut core = g.profiles.of(cell.method.profile(&g.profiles));
         if let Some(k) = cell.budget {
             core.search.simulations = k;
         }
-        if cell.shield == Some(true) {
-            return Err(EvalError::NoShield);
-        }
+        // SPEC §11: the cell's shield, else the method's profile default.
+        core.shield.enabled = cell
+            .shield
+            .unwrap_or_else(|| cell.method.shield_by_default(&g.profiles));
         let samples = if cell.method.asks_llm() {
             g.base.samples
         } else {
@@ -119,7 +112,7 @@ impl Harness<'_> {
         if let Some(share) = cell.aggressive {
             scene_config = scene_config.with_aggressive(share);
         }
-        Ok(EpisodeConfig {
+        EpisodeConfig {
             scenario: cell.environment.scenario(),
             seed: scene,
             steps: g.steps_in(cell.environment),
@@ -130,7 +123,7 @@ impl Harness<'_> {
             world_model: cell.world_model.unwrap_or(WorldModelSource::Observation),
             driver: cell.method.driver(),
             ..g.base.clone()
-        })
+        }
     }
 
     /// The LLM of `cell`'s episode with seed `seed`.
@@ -166,7 +159,7 @@ impl Harness<'_> {
             Environment::Simulated(..) => {
                 for e in 0..g.episodes {
                     let scene = Grid::scene_seed(seed, e);
-                    let config = self.episode_config(cell, scene)?;
+                    let config = self.episode_config(cell, scene);
                     let mut llm = self.backend(cell, scene)?;
                     let score = score_episode(&config, llm.as_mut())
                         .map_err(|err| EvalError::Episode(*cell, scene, err))?;
@@ -178,13 +171,14 @@ impl Harness<'_> {
                 let runner = g.highway_env.as_ref().ok_or(EvalError::NoHighwayEnv)?;
                 for e in 0..g.episodes {
                     let scene = Grid::scene_seed(seed, e);
-                    let config = self.episode_config(cell, scene)?;
+                    let config = self.episode_config(cell, scene);
                     let score = runner
                         .episode(
                             (scenario, setting),
                             cell.method,
                             scene,
                             config.steps,
+                            config.core.shield.enabled,
                             &config.core.metrics,
                         )
                         .map_err(|why| EvalError::HighwayEnv(*cell, scene, why))?;
@@ -199,7 +193,7 @@ impl Harness<'_> {
                 for (k, (ego, start)) in chosen.into_iter().enumerate() {
                     let planner_seed = Grid::scene_seed(seed, k as u32);
                     let config =
-                        ReplayConfig::new(self.episode_config(cell, planner_seed)?, ego, start);
+                        ReplayConfig::new(self.episode_config(cell, planner_seed), ego, start);
                     let mut llm = self.backend(cell, planner_seed)?;
                     let log = run_replay(recording, &config, llm.as_mut(), |_| {})
                         .map_err(|err| EvalError::Replay(*cell, ego, err))?;
