@@ -19,7 +19,7 @@
 //! | `road.speed_limit` | `[0, 100]` | m/s |
 //! | `road.length` | `[1, 1e5]` | m |
 //! | `x`, `y` | `[-1e5, 1e5]` | m |
-//! | `heading` | `[-16π, 16π]` | rad |
+//! | `heading` | `[-1024π, 1024π]` | rad |
 //! | `speed`, `target_speed` | `[-100, 100]` | m/s |
 //! | `accel` | `[-100, 100]` | m/s² |
 //! | `lane`, `target_lane` | `[0, 15]`, and below `road.lanes` on a highway | index |
@@ -40,9 +40,12 @@ pub const MAX_ABS_POSITION: f32 = 1.0e5;
 pub const MAX_ABS_SPEED: f32 = 100.0;
 /// Largest `|accel|`, m/s² (about 10 g).
 pub const MAX_ABS_ACCEL: f32 = 100.0;
-/// Largest `|heading|`, rad: eight turns either way (the simulator never
-/// wraps a heading, so a vehicle that circles a roundabout keeps adding 2π).
-pub const MAX_ABS_HEADING: f32 = 16.0 * PI;
+/// Largest `|heading|`, rad: 512 turns either way. The simulator never
+/// wraps a heading (as highway-env), so a vehicle that keeps circling a
+/// roundabout adds 2π a lap (150 steps run past the episode's end reach
+/// 22 rad); sines of angles this size still take the fast argument
+/// reduction.
+pub const MAX_ABS_HEADING: f32 = 1024.0 * PI;
 /// Largest road speed limit, m/s.
 pub const MAX_SPEED_LIMIT: f32 = 100.0;
 /// Shortest road, m.

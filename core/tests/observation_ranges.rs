@@ -46,3 +46,26 @@ fn every_simulated_scene_is_a_valid_observation() {
     // Every scenario's episodes are at least 11 steps long unless they crash.
     assert!(checked > 4 * 3 * 120 * 5, "only {checked} observations");
 }
+
+/// A controller may run the simulator past the scenario's end (the soak
+/// test does, `ctrail-controller --run-past-end`): 150 steps of every
+/// scenario stay valid too, the roundabout's ego circling included.
+#[test]
+fn episodes_run_past_their_end_stay_valid() {
+    let mut max_heading = 0.0f32;
+    for scenario in Scenario::ALL {
+        for seed in SEEDS.take(6) {
+            let mut world: World = spawn_scene(scenario, &SceneConfig::SEEN, seed).unwrap();
+            for step in 0..150u64 {
+                let obs: Observation = observe(&world, step).unwrap();
+                if let Err(e) = obs.validate() {
+                    panic!("{scenario:?} seed {seed} step {step}: {e}");
+                }
+                max_heading = max_heading.max(obs.ego.heading.abs());
+                world.step(Action::Idle).unwrap();
+            }
+        }
+    }
+    println!("largest |ego heading| seen: {max_heading} rad");
+    assert!(max_heading > 0.0);
+}
