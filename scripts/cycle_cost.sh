@@ -13,6 +13,7 @@
 # ratio, the costliest input) and writes out/cycle_cost/{costs.csv,table.md}.
 # With --check RATIO it fails when, in any group of at least 3 inputs, the
 # largest count exceeds RATIO times the group's median.
+# CTRAIL_COST_OUT moves the output folder; CTRAIL_NO_BUILD=1 skips the build.
 # With --steps it counts ten simulator steps of each input's world built
 # without validation instead (how the simulator scales with the values).
 set -euo pipefail
@@ -30,7 +31,7 @@ done
 [ $# -gt 0 ] || { echo "usage: $0 [--check RATIO] [--steps] FILE_OR_FOLDER..." >&2; exit 2; }
 
 [ -n "${CTRAIL_NO_BUILD:-}" ] || cargo build --release -q -p ctrail-host --example cycle_cost
-out=out/cycle_cost
+out=${CTRAIL_COST_OUT:-out/cycle_cost}
 mkdir -p "$out"
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
