@@ -1,9 +1,9 @@
 //! An `ObservationMsg`'s bytes, as a subscriber finds them in shared
-//! memory, → the core's observation → its validation: never a panic, and a
-//! valid observation crosses back into a message unchanged.
+//! memory, → the core's observation → its validation: never a panic, a
+//! reward read from a message is in [0, 1], and a valid observation
+//! crosses back into a message unchanged.
 #![no_main]
 
-use ctrail_core::validate::validate_reward;
 use ctrail_ipc::ObservationMsg;
 use libfuzzer_sys::fuzz_target;
 
@@ -18,16 +18,15 @@ fuzz_target!(|data: &[u8]| {
     // is a valid value; `read_unaligned` copies it out of the byte buffer
     // whatever its alignment, as a subscriber reads shared memory.
     let msg: ObservationMsg = unsafe { std::ptr::read_unaligned(bytes.as_ptr().cast()) };
-    let Ok(observation) = msg.observation() else {
+    let Ok((observation, reward)) = msg.read() else {
         return;
     };
-    let valid = observation.validate().is_ok();
-    if let Ok(Some(reward)) = msg.previous_reward() {
-        let in_range = (0.0..=1.0).contains(&reward);
-        assert_eq!(validate_reward(reward).is_ok(), in_range);
+    if let Some(r) = reward {
+        assert!((0.0..=1.0).contains(&r), "a reward of {r} was read");
     }
-    if valid {
-        let again = ObservationMsg::new(&observation, msg.timestamp_ns, None);
-        assert_eq!(again.observation().ok().as_ref(), Some(&observation));
+    if observation.validate().is_ok() {
+        let again = ObservationMsg::new(msg.episode, &observation, msg.timestamp_ns, reward)
+            .expect("a read observation fits its message");
+        assert_eq!(again.read().ok(), Some((observation, reward)));
     }
 });

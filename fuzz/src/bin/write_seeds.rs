@@ -172,7 +172,9 @@ fn main() -> Result<()> {
     let dir = folder("observation_msg")?;
     for (k, (name, obs)) in scenes.iter().enumerate() {
         let reward = (k % 2 == 1).then_some(0.5);
-        let msg = ObservationMsg::new(obs, 1_000 * k as u64, reward);
+        // Three steps of one episode each.
+        let msg = ObservationMsg::new(k as u64 / 3, obs, 1_000 * k as u64, reward)
+            .map_err(|e| e.to_string())?;
         fs::write(dir.join(name), message_bytes(&msg))?;
     }
 
