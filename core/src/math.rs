@@ -1,11 +1,16 @@
 //! The one door to floating-point maths in the core.
 //!
 //! Every transcendental function goes through here, so that a build picks
-//! exactly one implementation: `libm` (the default — correctly rounded or
+//! exactly one implementation: by default `libm` (correctly rounded or
 //! close to it, identical on every platform, so a seeded run gives the same
-//! plan bit for bit everywhere) or, with the `micromath` feature, micromath's
-//! fast approximations for parts without an FPU. Calls are never made through
+//! plan bit for bit everywhere), except sine, cosine and tangent, which are
+//! the core's own [`trig`] (libm's compute in `f64`, which an FPU for `f32`
+//! alone does in software; [`trig`]'s are within an ulp, in `f32`
+//! arithmetic only); or, with the `micromath` feature, micromath's fast
+//! approximations for parts without an FPU. Calls are never made through
 //! `f32`'s inherent methods, which need `std`.
+
+pub mod trig;
 
 #[cfg(feature = "micromath")]
 use micromath::F32Ext;
@@ -31,12 +36,6 @@ unary! {
     exp => expf;
     /// Natural logarithm.
     ln => logf;
-    /// Sine of an angle in radians.
-    sin => sinf;
-    /// Cosine of an angle in radians.
-    cos => cosf;
-    /// Tangent of an angle in radians.
-    tan => tanf;
     /// Arc sine, in radians.
     asin => asinf;
     /// Arc tangent, in radians.
@@ -45,6 +44,29 @@ unary! {
     floor => floorf;
     /// Nearest integer, halves away from zero.
     round => roundf;
+}
+
+macro_rules! own {
+    ($($(#[$doc:meta])* $name:ident;)*) => {$(
+        $(#[$doc])*
+        #[inline]
+        #[must_use]
+        pub fn $name(x: f32) -> f32 {
+            #[cfg(feature = "micromath")]
+            { F32Ext::$name(x) }
+            #[cfg(not(feature = "micromath"))]
+            { trig::$name(x) }
+        }
+    )*};
+}
+
+own! {
+    /// Sine of an angle in radians ([`trig::sin`]).
+    sin;
+    /// Cosine of an angle in radians ([`trig::cos`]).
+    cos;
+    /// Tangent of an angle in radians ([`trig::tan`]).
+    tan;
 }
 
 /// Four-quadrant arc tangent of `y / x`, in radians.
@@ -61,9 +83,8 @@ pub fn atan2(y: f32, x: f32) -> f32 {
     }
 }
 
-/// `(sin x, cos x)` of an angle in radians, in one call: libm's `sincosf`
-/// shares the argument reduction and returns exactly `sin` and `cos`
-/// (checked on every `f32` of magnitude up to 64 and 5·10⁷ random others);
+/// `(sin x, cos x)` of an angle in radians, in one call: [`trig::sin_cos`]
+/// shares the argument reduction and returns exactly [`sin`] and [`cos`];
 /// micromath's are its separate `sin` and `cos`.
 #[inline]
 #[must_use]
@@ -74,7 +95,7 @@ pub fn sin_cos(x: f32) -> (f32, f32) {
     }
     #[cfg(not(feature = "micromath"))]
     {
-        libm::sincosf(x)
+        trig::sin_cos(x)
     }
 }
 
