@@ -9,7 +9,9 @@
 #
 # PACKAGE: the cargo package of the example; EXAMPLE_FILE: its path in the
 # repository; WHAT: how the summary line names the digests; ARGS: passed
-# to the example.
+# to the example. REV_TARGET_DIR, if set, is the target directory of REV's
+# build (kept between runs, so that comparing with one commit after another
+# rebuilds only what changed); by default a fresh one in the temporary copy.
 set -euo pipefail
 package=${1:?usage: scripts/digest_compare.sh PACKAGE EXAMPLE_FILE WHAT REV [ARGS...]}
 file=${2:?example file}
@@ -29,7 +31,7 @@ run_in() {
   (cd "$dir" && CARGO_TARGET_DIR="$target" cargo run -q --release -p "$package" \
     --example "$example" -- "$@")
 }
-run_in "$tmp" "$tmp/target" "$@" > "$tmp/rev.txt"
+run_in "$tmp" "${REV_TARGET_DIR:-$tmp/target}" "$@" > "$tmp/rev.txt"
 run_in "$root" "${CARGO_TARGET_DIR:-$root/target}" "$@" > "$tmp/here.txt"
 lines=$(wc -l < "$tmp/here.txt")
 if cmp -s "$tmp/rev.txt" "$tmp/here.txt"; then
