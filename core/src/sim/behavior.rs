@@ -116,9 +116,19 @@ pub struct Scene<'a, const L: usize> {
     pub occupancy: &'a LaneOccupancy<L>,
     /// How aggressive vehicles cut in, when some may.
     pub cut_in: Option<&'a CutInParams>,
+    /// `2 sqrt(a b)` of `params` ([`Scene::gap_scale_of`]), the divisor of
+    /// every [`Scene::desired_gap`], computed once per frame.
+    pub(super) gap_scale: f32,
 }
 
 impl<'a, const L: usize> Scene<'a, L> {
+    /// `2 sqrt(COMFORT_ACC_MAX · -COMFORT_ACC_MIN)` of `params`: the
+    /// divisor of [`Scene::desired_gap`].
+    #[must_use]
+    pub fn gap_scale_of(params: &IdmParams) -> f32 {
+        2.0 * sqrt(-params.comfort_acc_max * params.comfort_acc_min)
+    }
+
     fn agent(&self, o: Option<Other>) -> Option<Agent<'a>> {
         match o? {
             Other::Vehicle(k) => self.others.get(k).map(Agent::Vehicle),
@@ -187,10 +197,9 @@ impl<'a, const L: usize> Scene<'a, L> {
     #[must_use]
     pub fn desired_gap(&self, ego: &Vehicle, front: Agent<'_>) -> f32 {
         let p = self.params;
-        let ab = -p.comfort_acc_max * p.comfort_acc_min;
         let dir = ego.direction();
         let dv = (ego.velocity() - front.velocity()).dot(dir);
-        p.distance_wanted + ego.speed * p.time_wanted + ego.speed * dv / (2.0 * sqrt(ab))
+        p.distance_wanted + ego.speed * p.time_wanted + ego.speed * dv / self.gap_scale
     }
 
     /// `IDMVehicle.acceleration` with exponent `delta` (that of the vehicle

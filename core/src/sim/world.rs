@@ -623,6 +623,7 @@ impl<const N: usize, const L: usize> World<N, L> {
             connected: config.neighbour_vehicles_connected_lanes,
             occupancy,
             cut_in: config.cut_in.as_ref(),
+            gap_scale: Scene::<L>::gap_scale_of(&config.idm),
         };
         for k in 0..vehicles.len() {
             let Some((before, rest)) = vehicles.split_at_mut_checked(k) else {
