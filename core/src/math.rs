@@ -113,6 +113,25 @@ pub fn powf(x: f32, y: f32) -> f32 {
     }
 }
 
+/// The larger of `x` and `y`: `x > y ? x : y`, so `y` when they compare
+/// equal (`±0`) or unordered (a NaN). `f32::max` differs only there (it
+/// returns the number beside a NaN), but a target without a float maximum
+/// instruction (a Cortex-M4F) calls libm's `fmaxf` for it; this is one
+/// comparison there and one `maxss` on x86, and the same function on both.
+/// The simulator's states are finite, so its maxima never meet a NaN.
+#[inline]
+#[must_use]
+pub fn max(x: f32, y: f32) -> f32 {
+    if x > y { x } else { y }
+}
+
+/// The smaller of `x` and `y`: `x < y ? x : y` (see [`max`]).
+#[inline]
+#[must_use]
+pub fn min(x: f32, y: f32) -> f32 {
+    if x < y { x } else { y }
+}
+
 /// Absolute value (exact in both back-ends).
 #[inline]
 #[must_use]
@@ -185,6 +204,22 @@ mod tests {
             assert_eq!(clamp(x.max(-1.0), 0.0, -5.0), -5.0, "{x}");
             assert_eq!(clamp(x, f32::NAN, f32::NAN).to_bits(), x.to_bits());
         }
+    }
+
+    #[test]
+    fn max_and_min_are_f32s_own_on_numbers() {
+        let values = [-1.5f32, -0.0, 0.0, 2.0, f32::INFINITY, f32::NEG_INFINITY];
+        for &x in &values {
+            for &y in &values {
+                assert_eq!(max(x, y), x.max(y), "max({x}, {y})");
+                assert_eq!(min(x, y), x.min(y), "min({x}, {y})");
+            }
+            // Beside a NaN: the second argument, whichever it is.
+            assert!(max(f32::NAN, x) == x && min(f32::NAN, x) == x);
+            assert!(max(x, f32::NAN).is_nan() && min(x, f32::NAN).is_nan());
+        }
+        // Equal values: the second, whatever the sign of zero.
+        assert!(max(0.0, -0.0).is_sign_negative() && min(-0.0, 0.0).is_sign_positive());
     }
 
     #[test]

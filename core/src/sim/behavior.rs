@@ -8,7 +8,7 @@ use super::road::{
     LaneId, LaneOccupancy, Neighbours, Other, Others, RoadNetwork, neighbour_vehicles,
 };
 use super::{Point, Vec2, not_zero};
-use crate::math::{abs, exp, ln, sqrt};
+use crate::math::{abs, exp, ln, max, min, sqrt};
 use serde::{Deserialize, Serialize};
 
 /// The class constants of `IDMVehicle` (SI units). highway-v0 uses
@@ -243,7 +243,7 @@ impl<'a, const L: usize> Scene<'a, L> {
         if let Some(lane) = self.net.lane(ego.lane) {
             target = crate::math::clamp(target, 0.0, lane.speed_limit);
         }
-        let ratio = ego.speed.max(0.0) / abs(not_zero(target));
+        let ratio = max(ego.speed, 0.0) / abs(not_zero(target));
         // ratio^delta as exp(delta ln ratio): libm's correctly rounded powf
         // costs several times more, for a difference far below 1e-6 here.
         // At ratio 1 (a vehicle at its target speed: every IDM vehicle at
@@ -317,7 +317,7 @@ impl<'a, const L: usize> Scene<'a, L> {
         if me.lane != me.target_lane {
             let s = on_target.map(|c| c.0);
             let (front, _, gap) = self.neighbours(me, me.target_lane, s);
-            acc = acc.min(self.interaction(free, me, front, gap));
+            acc = min(acc, self.interaction(free, me, front, gap));
         }
         let acc_max = self.params.acc_max;
         me.action = Control {

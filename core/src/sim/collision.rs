@@ -3,7 +3,7 @@
 //! predicts the overlap after the frame's motion).
 
 use super::Vec2;
-use crate::math::sqrt;
+use crate::math::{max, min, sqrt};
 
 /// A rectangle in the world: centre (m), heading as a unit vector, length
 /// and width (m), speed along the heading (m/s).
@@ -102,8 +102,8 @@ fn project(poly: &[Vec2; 4], axis: Vec2) -> (f32, f32) {
     let mut hi = f32::NEG_INFINITY;
     for p in poly {
         let d = p.dot(axis);
-        lo = lo.min(d);
-        hi = hi.max(d);
+        lo = min(lo, d);
+        hi = max(hi, d);
     }
     (lo, hi)
 }

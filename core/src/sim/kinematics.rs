@@ -5,7 +5,7 @@
 use super::aggression::CutIn;
 use super::road::{LaneId, RoadNetwork, Route};
 use super::{Point, SimError, Vec2};
-use crate::math::{atan, sqrt, tan};
+use crate::math::{atan, max, min, sqrt, tan};
 use serde::{Deserialize, Serialize};
 
 /// `Vehicle.LENGTH` (m).
@@ -195,9 +195,9 @@ impl Vehicle {
             self.action.acceleration = -self.speed;
         }
         if self.speed > MAX_SPEED {
-            self.action.acceleration = self.action.acceleration.min(MAX_SPEED - self.speed);
+            self.action.acceleration = min(self.action.acceleration, MAX_SPEED - self.speed);
         } else if self.speed < MIN_SPEED {
-            self.action.acceleration = self.action.acceleration.max(MIN_SPEED - self.speed);
+            self.action.acceleration = max(self.action.acceleration, MIN_SPEED - self.speed);
         }
     }
 

@@ -8,7 +8,7 @@
 
 use super::{Point, SimError, Vec2};
 use crate::math::wrap_to_pi;
-use crate::math::{abs, atan, atan2, cos, sin};
+use crate::math::{abs, atan, atan2, cos, max, sin};
 use serde::{Deserialize, Serialize};
 
 /// `AbstractLane.DEFAULT_WIDTH` (m).
@@ -345,7 +345,7 @@ impl Lane {
     #[must_use]
     pub fn distance(&self, p: impl Into<Point>) -> f32 {
         let (s, r) = self.local_coordinates(p);
-        abs(r) + (s - self.length()).max(0.0) + (0.0 - s).max(0.0)
+        abs(r) + max(s - self.length(), 0.0) + max(0.0 - s, 0.0)
     }
 
     /// Distance plus the absolute heading error (rad, weight 1)
@@ -361,7 +361,7 @@ impl Lane {
     #[must_use]
     pub fn distance_with_heading_local(&self, s: f32, r: f32, heading: f32) -> f32 {
         let angle = abs(self.local_angle(heading, s));
-        abs(r) + (s - self.length()).max(0.0) + (0.0 - s).max(0.0) + angle
+        abs(r) + max(s - self.length(), 0.0) + max(0.0 - s, 0.0) + angle
     }
 
     /// Heading relative to the lane at `s`, wrapped to `(-π, π]` (`local_angle`).

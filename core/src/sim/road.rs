@@ -705,10 +705,10 @@ fn closer(
     heading_at: impl Fn(f32) -> f32,
     cheap: bool,
 ) -> Option<(f32, u8)> {
-    use crate::math::{abs, wrap_to_pi};
+    use crate::math::{abs, max, wrap_to_pi};
     let distance = || {
         let angle = abs(wrap_to_pi(heading - heading_at(s)));
-        abs(r) + (s - length).max(0.0) + (0.0 - s).max(0.0) + angle
+        abs(r) + max(s - length, 0.0) + max(0.0 - s, 0.0) + angle
     };
     Some(match best {
         None => (distance(), id),
