@@ -66,6 +66,21 @@ impl Default for IdmParams {
     }
 }
 
+/// `delay < timer` (false when either is NaN). For two non-negative
+/// numbers it compares their bits, which order them the same way: two
+/// integer comparisons instead of two calls where the FPU has no double
+/// precision (the test runs for every IDM vehicle on every frame).
+#[inline(always)]
+fn passed(delay: f64, timer: f64) -> bool {
+    const INFINITY: u64 = 0x7ff0_0000_0000_0000;
+    let (d, t) = (delay.to_bits(), timer.to_bits());
+    if d <= INFINITY && t <= INFINITY {
+        d < t
+    } else {
+        delay < timer
+    }
+}
+
 /// `IDMVehicle.DELTA_RANGE`: range of the randomised IDM exponent.
 pub const DELTA_RANGE: [f32; 2] = [3.5, 4.5];
 /// `IDMVehicle.DELTA`: the IDM exponent before randomisation.
@@ -345,7 +360,7 @@ impl<'a, const L: usize> Scene<'a, L> {
             return;
         };
         // `utils.do_every(delay, timer)` is `delay < timer`.
-        if self.params.lane_change_delay >= state.timer || state.timer.is_nan() {
+        if !passed(self.params.lane_change_delay, state.timer) {
             return;
         }
         self.decide_lane_change(me, free);
@@ -450,5 +465,31 @@ impl<'a, const L: usize> Scene<'a, L> {
             return false;
         }
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::passed;
+
+    #[test]
+    fn passed_is_delay_below_timer() {
+        let values = [
+            0.0,
+            -0.0,
+            1.0,
+            0.999_999_999_999_999_9,
+            1.000_000_000_000_000_2,
+            -1.0,
+            f64::MIN_POSITIVE,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for &delay in &values {
+            for &timer in &values {
+                assert_eq!(passed(delay, timer), delay < timer, "{delay} < {timer}");
+            }
+        }
     }
 }

@@ -516,13 +516,14 @@ impl<const N: usize, const L: usize> World<N, L> {
             occupancy.rebuild(&self.road, &self.vehicles, &self.objects);
         }
         let mut action = Action::Idle;
+        let clock = self.clock();
         for frame in 0..frames {
             let meta = command(frame);
             if let Some(a) = meta {
                 action = a;
             }
             let more = read && frame + 1 < frames;
-            self.frame_with(Some(ego), meta, more);
+            self.frame_with(clock, Some(ego), meta, more);
             after_frame(frame, &self.vehicles);
         }
         let outcome = reward::evaluate(self, action);
@@ -558,7 +559,7 @@ impl<const N: usize, const L: usize> World<N, L> {
         self.lanes
             .0
             .rebuild(&self.road, &self.vehicles, &self.objects);
-        self.frame_with(None, None, false);
+        self.frame_with(self.clock(), None, None, false);
     }
 
     /// One frame: the meta-action (first frame only, `DiscreteMetaAction.act`),
@@ -569,16 +570,15 @@ impl<const N: usize, const L: usize> World<N, L> {
         self.lanes
             .0
             .rebuild(&self.road, &self.vehicles, &self.objects);
-        self.frame_with(Some(ego), meta, false);
+        self.frame_with(self.clock(), Some(ego), meta, false);
         Ok(())
     }
 
     /// [`World::frame`] with the lane index (`self.lanes`) of the current
     /// positions, which it leaves indexing the new ones when another frame
     /// follows (`more`), and stale otherwise.
-    fn frame_with(&mut self, ego: Option<usize>, meta: Option<Action>, more: bool) {
-        let dt64 = 1.0 / f64::from(self.config.simulation_frequency);
-        let dt = 1.0 / f32::from(self.config.simulation_frequency);
+    fn frame_with(&mut self, clock: Clock, ego: Option<usize>, meta: Option<Action>, more: bool) {
+        let Clock { dt, dt64 } = clock;
         if let (Some(a), Some(v)) = (meta, ego.and_then(|e| self.vehicles.get_mut(e))) {
             apply_meta_action(v, a, &self.config.target_speeds, &self.road);
         }
@@ -600,6 +600,15 @@ impl<const N: usize, const L: usize> World<N, L> {
         }
         self.collide(dt);
         self.frames = self.frames.wrapping_add(1);
+    }
+
+    /// One frame's duration, `1 / simulation_frequency`.
+    fn clock(&self) -> Clock {
+        let hz = self.config.simulation_frequency;
+        Clock {
+            dt: 1.0 / f32::from(hz),
+            dt64: 1.0 / f64::from(hz),
+        }
     }
 
     /// `Road.act()`: each vehicle decides in list order, seeing the others
@@ -663,7 +672,7 @@ impl<const N: usize, const L: usize> World<N, L> {
         for (v, k) in self.vehicles.iter().zip(0u8..) {
             // Never full: one entry per vehicle.
             let _ = by_x.push((v.position.x, k));
-            vmax = vmax.max(v.speed);
+            vmax = crate::math::max(vmax, v.speed);
         }
         // Pre-check radius for two vehicles: (d_a + d_b)/2 + a.speed dt, plus
         // slack for the compensated positions' carry.
@@ -743,6 +752,16 @@ impl<const N: usize, const L: usize> World<N, L> {
             }
         }
     }
+}
+
+/// A frame's duration (s), in `f32` for the motion and in `f64` for the
+/// lane-change timers (see the [module docs](super)). Computed once per
+/// policy step: an `f64` division costs hundreds of instructions where the
+/// FPU has no double precision.
+#[derive(Clone, Copy)]
+struct Clock {
+    dt: f32,
+    dt64: f64,
 }
 
 /// A vehicle's rectangle placed at `at`. Tests run in a frame centred on
