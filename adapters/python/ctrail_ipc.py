@@ -41,6 +41,10 @@ ACTION_VARIANTS = ["LaneLeft", "Idle", "LaneRight", "Faster", "Slower"]
 SCENARIOS = ["highway", "merge", "roundabout", "intersection"]
 RULES = ["TrustPuct", "Ucb1"]
 DEGRADATIONS = [None, "NoValidAnswer", "LowTrust", "DeadlineMissed"]
+# PlanMsg.shield: the RSS shield off, on, on with every action vetoed (SPEC §11).
+SHIELDS = ["off", "on", "all_vetoed"]
+# VetoMsg.reason; the core's serde form capitalises them ("Creates").
+VETO_REASONS = ["creates", "worsens"]
 STATUS_PLANNED, STATUS_RESENT, STATUS_REFUSED = 0, 1, 2
 STATUSES = ["planned", "resent", "refused"]
 REASONS = {
@@ -155,6 +159,23 @@ class PoseMsg(ctypes.Structure):
         return "ctrail::PoseMsg/1"
 
 
+class VetoMsg(ctypes.Structure):
+    _fields_ = [
+        ("action", ctypes.c_uint8),
+        ("reason", ctypes.c_uint8),
+        ("reserved", ctypes.c_uint8 * 2),
+        ("vehicle", ctypes.c_uint32),
+        ("gap_lon", ctypes.c_float),
+        ("d_lon", ctypes.c_float),
+        ("gap_lat", ctypes.c_float),
+        ("d_lat", ctypes.c_float),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "ctrail::VetoMsg/1"
+
+
 class PlanMsg(ctypes.Structure):
     _fields_ = [
         ("episode", ctypes.c_uint64),
@@ -172,21 +193,23 @@ class PlanMsg(ctypes.Structure):
         ("degraded", ctypes.c_uint8),
         ("predicted_count", ctypes.c_uint8),
         ("deadline_missed", ctypes.c_uint8),
-        ("reserved", ctypes.c_uint8 * 2),
+        ("shield", ctypes.c_uint8),
+        ("veto_count", ctypes.c_uint8),
         ("c_t", ctypes.c_float),
         ("refused_expansions", ctypes.c_uint32),
         ("simulations", ctypes.c_uint32),
         ("prior", ctypes.c_float * ACTION_COUNT),
         ("root", RootMsg * ACTION_COUNT),
         ("predicted", PoseMsg * PREDICTED),
+        ("vetoes", VetoMsg * ACTION_COUNT),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "ctrail::PlanMsg/2"
+        return "ctrail::PlanMsg/3"
 
 
-PAYLOADS = [VehicleMsg, RoadMsg, ObservationMsg, RootMsg, PoseMsg, PlanMsg]
+PAYLOADS = [VehicleMsg, RoadMsg, ObservationMsg, RootMsg, PoseMsg, VetoMsg, PlanMsg]
 
 
 # --- writing an observation -------------------------------------------------
@@ -269,6 +292,24 @@ def plan_dict(p: PlanMsg) -> dict:
         ],
         "refused_expansions": p.refused_expansions,
         "simulations": p.simulations,
+        "shield": shield_dict(p),
+    }
+
+
+def shield_dict(p: PlanMsg) -> dict | None:
+    """The RSS shield's report a plan message carries, in the core
+    `ShieldReport`'s serde form (None with the shield off)."""
+    if SHIELDS[p.shield] == "off":
+        return None
+    return {
+        "vetoes": [
+            {"action": ACTION_VARIANTS[v.action], "vehicle": v.vehicle,
+             "reason": VETO_REASONS[v.reason].capitalize(),
+             "check": {"d_lon": v.d_lon, "d_lat": v.d_lat,
+                       "gap_lon": v.gap_lon, "gap_lat": v.gap_lat}}
+            for v in p.vetoes[: p.veto_count]
+        ],
+        "all_vetoed": SHIELDS[p.shield] == "all_vetoed",
     }
 
 

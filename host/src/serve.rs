@@ -112,8 +112,8 @@ struct Episode {
 
 /// What to do with an observation, decided before the planner is touched.
 enum Verdict {
-    /// Send this answer again.
-    Resend(PlanMsg),
+    /// Send this answer again (boxed: a plan message is 344 bytes).
+    Resend(Box<PlanMsg>),
     /// Refuse it.
     Refuse(Refusal, String),
     /// Plan for it (boxed: a world and an observation are large).
@@ -234,6 +234,7 @@ impl Server<'_> {
     ) -> Result<(), IpcError> {
         let (observation, reward, model) = match self.judge(msg) {
             Verdict::Resend(plan) => {
+                let plan = *plan;
                 link::publish(&self.plans, plan)?;
                 on_event(ServeEvent::Resent(&plan));
                 return Ok(());
@@ -316,7 +317,7 @@ impl Server<'_> {
             .and_then(|e| e.last.as_ref());
         if let Some((seen, plan)) = last {
             if seen.same_as(msg) {
-                return Verdict::Resend(plan.resent());
+                return Verdict::Resend(Box::new(plan.resent()));
             }
             if msg.sequence < seen.sequence {
                 let detail = format!("{} after {}", msg.sequence, seen.sequence);

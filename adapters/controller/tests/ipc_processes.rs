@@ -257,14 +257,6 @@ fn lockstep_episode(ipc: &Ipc, extra: &[&str]) -> PathBuf {
     json
 }
 
-/// A plan of run.json as PlanMsg carries it: without the shield's veto
-/// report (SPEC §11), which the wire has not had until PlanMsg/3.
-fn on_the_wire(plan: &Value) -> Value {
-    let mut plan = plan.clone();
-    plan["shield"] = Value::Null;
-    plan
-}
-
 fn read_json(path: &Path) -> Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
@@ -336,7 +328,7 @@ fn a_lockstep_episode_over_shared_memory_equals_ctrail_run() {
         // The same action, the same plan field for field, the same ego
         // position (f32 written the same way by both: equal bits).
         assert_eq!(a["action"], b["plan"]["action"], "step {k}");
-        assert_eq!(applied[0]["plan"], on_the_wire(&b["plan"]), "step {k}");
+        assert_eq!(applied[0]["plan"], b["plan"], "step {k}");
         assert_eq!(a["ego"]["x"], b["ego"][0], "step {k}");
         assert_eq!(a["ego"]["y"], b["ego"][1], "step {k}");
         assert_eq!(a["reward"], b["reward"], "step {k}");
@@ -386,7 +378,7 @@ fn a_second_controller_in_a_row_applies_its_own_plan_not_the_first_ones() {
     assert_ne!(first["episode"], second["episode"]);
     let one = ctrail_run(&ipc, "4", "1");
     let first_plan = &first["steps"][0]["applied"][0]["plan"];
-    let own_plan = &on_the_wire(&one["steps"][0]["plan"]);
+    let own_plan = &one["steps"][0]["plan"];
     // The two scenes' plans differ, so taking the wrong one would show.
     assert_ne!(first_plan, own_plan);
     let applied = second["steps"][0]["applied"].as_array().unwrap();

@@ -26,6 +26,8 @@ use ctrail_core::mcts::tree::{PREDICTED_STEPS, PredictedStep, RootAction};
 use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_core::planner::{Degradation, Plan};
 use ctrail_core::relation::Pose;
+use ctrail_core::rss::RssCheck;
+use ctrail_core::shield::{ShieldReport, Veto, VetoReason};
 use ctrail_core::sim::World;
 use ctrail_core::validate::validate_reward;
 use iceoryx2::prelude::ZeroCopySend;
@@ -65,6 +67,13 @@ pub enum MsgError {
     PredictedCount(u8),
     /// A yes/no byte that is neither 0 nor 1 (named by its field).
     Flag(&'static str, u8),
+    /// A shield code outside 0 (off) ..= 2 (every action vetoed).
+    Shield(u8),
+    /// More vetoes claimed than [`Action::COUNT`], or vetoes with the
+    /// shield off.
+    VetoCount(u8),
+    /// A veto reason code that is neither 0 (creates) nor 1 (worsens).
+    VetoReason(u8),
     /// A status code outside 0 ..= 2.
     Status(u8),
     /// A refusal's reason code that no [`Reason`] has.
@@ -90,6 +99,13 @@ impl fmt::Display for MsgError {
                 write!(f, "{n} predicted poses claimed, at most {PREDICTED} fit")
             }
             MsgError::Flag(field, v) => write!(f, "{field} is {v}, not 0 or 1"),
+            MsgError::Shield(c) => write!(f, "unknown shield code {c}"),
+            MsgError::VetoCount(n) => write!(
+                f,
+                "{n} vetoes claimed, at most {} fit and none with the shield off",
+                Action::COUNT
+            ),
+            MsgError::VetoReason(c) => write!(f, "unknown veto reason code {c}"),
             MsgError::Status(c) => write!(f, "unknown status code {c}"),
             MsgError::Reason(c) => write!(f, "unknown refusal reason code {c}"),
             MsgError::Problem(c) => write!(f, "unknown problem code {c}"),
@@ -351,13 +367,91 @@ pub struct PoseMsg {
     pub heading: f32,
 }
 
+/// One root action the RSS shield vetoed ([`Veto`], SPEC §11), 24 bytes:
+/// the vehicle that caused it and that pair's gaps and safe distances in
+/// the predicted state, m.
+#[derive(Clone, Copy, Debug, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("ctrail::VetoMsg/1")]
+pub struct VetoMsg {
+    /// The vetoed action (SPEC §1 index).
+    pub action: u8,
+    /// 0 the action creates the danger, 1 it leaves an existing one
+    /// worse than `SLOWER` would.
+    pub reason: u8,
+    /// Explicit padding, written as zeros.
+    pub reserved: [u8; 2],
+    /// The vehicle.
+    pub vehicle: u32,
+    /// Longitudinal gap `|lon| - length`.
+    pub gap_lon: f32,
+    /// Safe longitudinal distance `d_lon`.
+    pub d_lon: f32,
+    /// Lateral gap `|lat| - width`.
+    pub gap_lat: f32,
+    /// Safe lateral distance `d_lat`.
+    pub d_lat: f32,
+}
+
+impl VetoMsg {
+    /// The message of `veto`.
+    #[must_use]
+    pub fn new(veto: &Veto) -> Self {
+        VetoMsg {
+            action: action_code(veto.action),
+            reason: match veto.reason {
+                VetoReason::Creates => 0,
+                VetoReason::Worsens => 1,
+            },
+            reserved: [0; 2],
+            vehicle: veto.vehicle,
+            gap_lon: veto.check.gap_lon,
+            d_lon: veto.check.d_lon,
+            gap_lat: veto.check.gap_lat,
+            d_lat: veto.check.d_lat,
+        }
+    }
+
+    /// The core's veto these bytes describe.
+    ///
+    /// # Errors
+    /// An unknown action or reason code.
+    pub fn veto(&self) -> Result<Veto, MsgError> {
+        Ok(Veto {
+            action: action_of(self.action)?,
+            vehicle: self.vehicle,
+            reason: match self.reason {
+                0 => VetoReason::Creates,
+                1 => VetoReason::Worsens,
+                c => return Err(MsgError::VetoReason(c)),
+            },
+            check: RssCheck {
+                d_lon: self.d_lon,
+                d_lat: self.d_lat,
+                gap_lon: self.gap_lon,
+                gap_lat: self.gap_lat,
+            },
+        })
+    }
+}
+
+/// [`PlanMsg::shield`]'s code of a plan's shield report: 0 off, 1 judged,
+/// 2 judged with every offered action vetoed (the plan is `SLOWER`).
+fn shield_code(report: Option<&ShieldReport>) -> u8 {
+    match report {
+        None => 0,
+        Some(r) if r.all_vetoed => 2,
+        Some(_) => 1,
+    }
+}
+
 /// The answer to one observation, planner → controller: its episode and
 /// sequence, a [`Status`] (planned, resent or refused with its reason and
 /// field) and, unless refused, every field of the core's [`Plan`] plus
-/// the planning time and whether the LLM missed its deadline. 224 bytes.
+/// the planning time and whether the LLM missed its deadline. 344 bytes.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("ctrail::PlanMsg/2")]
+#[type_name("ctrail::PlanMsg/3")]
 pub struct PlanMsg {
     /// The episode of the observation it answers.
     pub episode: u64,
@@ -396,8 +490,11 @@ pub struct PlanMsg {
     pub predicted_count: u8,
     /// 1 when the LLM's answers were not in by the deadline.
     pub deadline_missed: u8,
-    /// Explicit padding, written as zeros.
-    pub reserved: [u8; 2],
+    /// The RSS shield (SPEC §11): 0 off, 1 on, 2 on with every offered
+    /// action vetoed (the plan is `SLOWER`).
+    pub shield: u8,
+    /// Valid entries of `vetoes` (0 with the shield off).
+    pub veto_count: u8,
     /// `C_t` the search used.
     pub c_t: f32,
     /// Expansions the full arena refused.
@@ -410,6 +507,8 @@ pub struct PlanMsg {
     pub root: [RootMsg; Action::COUNT],
     /// Predicted ego poses along the principal variation.
     pub predicted: [PoseMsg; PREDICTED],
+    /// The actions the shield vetoed, in SPEC §1 index order.
+    pub vetoes: [VetoMsg; Action::COUNT],
 }
 
 impl PlanMsg {
@@ -433,6 +532,11 @@ impl PlanMsg {
                 y: p.pose.y,
                 heading: p.pose.heading,
             };
+        }
+        let mut vetoes = [VetoMsg::default(); Action::COUNT];
+        let reported = plan.shield.as_ref().map_or(&[][..], |r| &r.vetoes[..]);
+        for (slot, v) in vetoes.iter_mut().zip(reported) {
+            *slot = VetoMsg::new(v);
         }
         PlanMsg {
             episode,
@@ -459,7 +563,9 @@ impl PlanMsg {
             // A plan holds at most PREDICTED (5) poses.
             predicted_count: u8::try_from(plan.predicted.len()).unwrap_or(u8::MAX),
             deadline_missed: u8::from(deadline_missed),
-            reserved: [0; 2],
+            shield: shield_code(plan.shield.as_ref()),
+            // A report holds at most Action::COUNT (5) vetoes.
+            veto_count: u8::try_from(reported.len()).unwrap_or(u8::MAX),
             c_t: plan.c_t,
             refused_expansions: plan.refused_expansions,
             simulations: plan.simulations,
@@ -470,6 +576,7 @@ impl PlanMsg {
                 prior: r.prior,
             }),
             predicted,
+            vetoes,
         }
     }
 
@@ -502,13 +609,15 @@ impl PlanMsg {
             degraded: 0,
             predicted_count: 0,
             deadline_missed: 0,
-            reserved: [0; 2],
+            shield: 0,
+            veto_count: 0,
             c_t: 0.0,
             refused_expansions: 0,
             simulations: 0,
             prior: [0.0; Action::COUNT],
             root: [RootMsg::default(); Action::COUNT],
             predicted: [PoseMsg::default(); PREDICTED],
+            vetoes: [VetoMsg::default(); Action::COUNT],
         }
     }
 
@@ -606,9 +715,34 @@ impl PlanMsg {
             predicted,
             refused_expansions: self.refused_expansions,
             simulations: self.simulations,
-            // Not on the wire yet (stream shield adds it after ipc's PlanMsg change).
-            shield: None,
+            shield: self.shield_report()?,
         })
+    }
+
+    /// The shield's report these bytes describe (`None`: it was off).
+    ///
+    /// # Errors
+    /// An unknown shield, action or reason code; more vetoes claimed than
+    /// fit, or any with the shield off.
+    fn shield_report(&self) -> Result<Option<ShieldReport>, MsgError> {
+        let all_vetoed = match self.shield {
+            0 if self.veto_count == 0 => return Ok(None),
+            0 => return Err(MsgError::VetoCount(self.veto_count)),
+            1 => false,
+            2 => true,
+            c => return Err(MsgError::Shield(c)),
+        };
+        let valid = self
+            .vetoes
+            .get(..usize::from(self.veto_count))
+            .ok_or(MsgError::VetoCount(self.veto_count))?;
+        let mut vetoes = heapless::Vec::new();
+        for v in valid {
+            vetoes
+                .push(v.veto()?)
+                .map_err(|_| MsgError::VetoCount(self.veto_count))?;
+        }
+        Ok(Some(ShieldReport { vetoes, all_vetoed }))
     }
 
     /// The action alone, for a controller that needs nothing else.
@@ -777,7 +911,10 @@ mod tests {
 
         assert_eq!(size_of::<RootMsg>(), 12);
         assert_eq!(size_of::<PoseMsg>(), 16);
-        assert_eq!(size_of::<PlanMsg>(), 224);
+        assert_eq!(size_of::<VetoMsg>(), 24);
+        assert_eq!(offset_of!(VetoMsg, vehicle), 4);
+        assert_eq!(offset_of!(VetoMsg, d_lat), 20);
+        assert_eq!(size_of::<PlanMsg>(), 344);
         assert_eq!(align_of::<PlanMsg>(), 8);
         assert_eq!(offset_of!(PlanMsg, episode), 0);
         assert_eq!(offset_of!(PlanMsg, sequence), 8);
@@ -792,10 +929,13 @@ mod tests {
         assert_eq!(offset_of!(PlanMsg, action), 45);
         assert_eq!(offset_of!(PlanMsg, rule), 46);
         assert_eq!(offset_of!(PlanMsg, deadline_missed), 49);
+        assert_eq!(offset_of!(PlanMsg, shield), 50);
+        assert_eq!(offset_of!(PlanMsg, veto_count), 51);
         assert_eq!(offset_of!(PlanMsg, c_t), 52);
         assert_eq!(offset_of!(PlanMsg, prior), 64);
         assert_eq!(offset_of!(PlanMsg, root), 84);
         assert_eq!(offset_of!(PlanMsg, predicted), 144);
+        assert_eq!(offset_of!(PlanMsg, vetoes), 224);
         assert_eq!(offset_of!(PoseMsg, x), 4);
     }
 
@@ -967,6 +1107,49 @@ mod tests {
         assert_eq!(forever.planning_time_ns, u64::MAX);
     }
 
+    /// A shield report with `n` vetoes of edge values.
+    fn report(n: usize, all_vetoed: bool) -> ShieldReport {
+        let mut vetoes = heapless::Vec::new();
+        for k in 0..n {
+            vetoes
+                .push(Veto {
+                    action: Action::ALL[k],
+                    vehicle: u32::MAX - k as u32,
+                    reason: if k % 2 == 0 {
+                        VetoReason::Creates
+                    } else {
+                        VetoReason::Worsens
+                    },
+                    check: RssCheck {
+                        d_lon: k as f32 * 1e30,
+                        d_lat: f32::MIN_POSITIVE,
+                        gap_lon: -(k as f32),
+                        gap_lat: f32::NEG_INFINITY,
+                    },
+                })
+                .unwrap();
+        }
+        ShieldReport { vetoes, all_vetoed }
+    }
+
+    #[test]
+    fn the_shields_vetoes_round_trip_bit_for_bit() {
+        let mut p = plan(2);
+        let off = PlanMsg::planned(1, &p, 2, Duration::ZERO, false);
+        assert_eq!((off.shield, off.veto_count), (0, 0));
+        assert_eq!(off.plan().unwrap().shield, None);
+        for n in 0..=Action::COUNT {
+            for all in [false, true] {
+                p.shield = Some(report(n, all));
+                let msg = PlanMsg::planned(1, &p, 2, Duration::ZERO, false);
+                assert_eq!(msg.shield, if all { 2 } else { 1 });
+                assert_eq!(usize::from(msg.veto_count), n);
+                assert!(same_bits(&msg.plan().unwrap(), &p), "{n} vetoes");
+                assert!(same_bits(&msg.resent().plan().unwrap(), &p));
+            }
+        }
+    }
+
     #[test]
     fn a_refusal_carries_its_reason_and_field_and_no_plan() {
         let refusal = Refusal {
@@ -991,9 +1174,11 @@ mod tests {
 
     #[test]
     fn invalid_plan_bytes_are_typed_errors() {
-        let good = PlanMsg::planned(0, &plan(3), 1, Duration::ZERO, false);
+        let mut p = plan(3);
+        p.shield = Some(report(1, false));
+        let good = PlanMsg::planned(0, &p, 1, Duration::ZERO, false);
         type Spoil = fn(&mut PlanMsg);
-        let cases: [(Spoil, MsgError); 11] = [
+        let cases: [(Spoil, MsgError); 15] = [
             (|m| m.action = 5, MsgError::Action(5)),
             (|m| m.rule = 2, MsgError::Rule(2)),
             (|m| m.degraded = 4, MsgError::Degradation(4)),
@@ -1028,6 +1213,16 @@ mod tests {
                 },
                 MsgError::Problem(9),
             ),
+            (|m| m.shield = 3, MsgError::Shield(3)),
+            (|m| m.veto_count = 6, MsgError::VetoCount(6)),
+            (
+                |m| {
+                    m.shield = 0;
+                    m.veto_count = 1;
+                },
+                MsgError::VetoCount(1),
+            ),
+            (|m| m.vetoes[0].reason = 2, MsgError::VetoReason(2)),
         ];
         for (spoil, expected) in cases {
             let mut m = good;

@@ -11,9 +11,10 @@
 use core::mem::{align_of, offset_of, size_of, size_of_val};
 use ctrail_core::Action;
 use ctrail_core::observation::Scenario;
+use ctrail_core::shield::VetoReason;
 use ctrail_ipc::link::{BUFFER, DEFAULT_PREFIX, HISTORY, OBSERVATION_SERVICE, PLAN_SERVICE};
 use ctrail_ipc::msg::{
-    NEIGHBOURS, ObservationMsg, PREDICTED, PlanMsg, PoseMsg, RoadMsg, RootMsg, VehicleMsg,
+    NEIGHBOURS, ObservationMsg, PREDICTED, PlanMsg, PoseMsg, RoadMsg, RootMsg, VehicleMsg, VetoMsg,
 };
 use ctrail_ipc::{Field, Problem, Reason, Status};
 use iceoryx2::prelude::ZeroCopySend;
@@ -103,10 +104,12 @@ fn layout() -> Value {
         road, ego, neighbours);
     let root = fields!(RootMsg, RootMsg::default(); visits, q, prior);
     let pose = fields!(PoseMsg, PoseMsg::default(); action, in_tree, reserved, x, y, heading);
+    let veto = fields!(VetoMsg, VetoMsg::default();
+        action, reason, reserved, vehicle, gap_lon, d_lon, gap_lat, d_lat);
     let plan = fields!(PlanMsg, plan;
         episode, sequence, observation, cycle, planning_time_ns, status, reason, problem, field,
-        index, action, rule, degraded, predicted_count, deadline_missed, reserved, c_t,
-        refused_expansions, simulations, prior, root, predicted);
+        index, action, rule, degraded, predicted_count, deadline_missed, shield, veto_count, c_t,
+        refused_expansions, simulations, prior, root, predicted, vetoes);
     let codes = |rows: Vec<(String, &str)>| -> Value {
         rows.into_iter()
             .map(|(k, v)| (k, json!(v)))
@@ -129,6 +132,7 @@ fn layout() -> Value {
             "ObservationMsg": payload::<ObservationMsg>(obs),
             "RootMsg": payload::<RootMsg>(root),
             "PoseMsg": payload::<PoseMsg>(pose),
+            "VetoMsg": payload::<VetoMsg>(veto),
             "PlanMsg": payload::<PlanMsg>(plan),
         },
         "codes": {
@@ -136,6 +140,8 @@ fn layout() -> Value {
             "scenario": Scenario::ALL.map(Scenario::name),
             "rule": ["TrustPuct", "Ucb1"],
             "degraded": [None::<&str>, Some("NoValidAnswer"), Some("LowTrust"), Some("DeadlineMissed")],
+            "shield": ["off", "on", "all_vetoed"],
+            "veto_reason": [VetoReason::Creates.name(), VetoReason::Worsens.name()],
             "status": codes(
                 [(Status::Planned, "planned"), (Status::Resent, "resent")]
                     .into_iter()
@@ -177,7 +183,7 @@ fn type_names_carry_the_version_and_short_names_read_well() {
     );
     assert_eq!(
         layout["payloads"]["PlanMsg"]["type_name"],
-        "ctrail::PlanMsg/2"
+        "ctrail::PlanMsg/3"
     );
     assert_eq!(
         short("[ctrail_ipc::msg::VehicleMsg; 31]"),

@@ -109,4 +109,37 @@ proptest! {
         }
         prop_assert_eq!(m.llm_deadline_missed().is_ok(), missed <= 1);
     }
+
+    #[test]
+    fn any_veto_codes_read_as_a_value_or_a_typed_error(
+        shield: u8, count: u8, veto_action: u8, reason: u8, gap: f32,
+    ) {
+        let mut m = plan_template();
+        m.shield = shield;
+        m.veto_count = count;
+        for v in &mut m.vetoes {
+            v.action = veto_action;
+            v.reason = reason;
+            v.gap_lon = gap;
+        }
+        let vetoes_ok = usize::from(count) <= ctrail_core::Action::COUNT
+            && (count == 0 || (veto_action < 5 && reason < 2));
+        let valid = match shield {
+            0 => count == 0,
+            1 | 2 => vetoes_ok,
+            _ => false,
+        };
+        match m.plan() {
+            Ok(p) => {
+                prop_assert!(valid);
+                prop_assert_eq!(p.shield.is_some(), shield > 0);
+                let again = PlanMsg::planned(m.episode, &p, m.sequence, m.planning_time(), false);
+                prop_assert_eq!((again.shield, again.veto_count), (shield, count));
+                if count > 0 {
+                    prop_assert_eq!(again.vetoes[0].gap_lon.to_bits(), gap.to_bits());
+                }
+            }
+            Err(_) => prop_assert!(!valid),
+        }
+    }
 }

@@ -55,6 +55,8 @@ class Layout(unittest.TestCase):
         self.assertEqual(ipc.SCENARIOS, codes["scenario"])
         self.assertEqual(ipc.RULES, codes["rule"])
         self.assertEqual(ipc.DEGRADATIONS, codes["degraded"])
+        self.assertEqual(ipc.SHIELDS, codes["shield"])
+        self.assertEqual(ipc.VETO_REASONS, codes["veto_reason"])
         self.assertEqual(ipc.STATUSES, [codes["status"][str(k)] for k in range(3)])
         self.assertEqual({str(k): v for k, v in ipc.REASONS.items()}, codes["reason"])
         self.assertEqual({str(k): v for k, v in ipc.PROBLEMS.items()}, codes["problem"])
