@@ -36,7 +36,7 @@
 
 mod common;
 
-use common::{Summary, elapsed_ns, load_average, summarise};
+use common::{Summary, arg, elapsed_ns, load_average, summarise};
 use core::sync::atomic::{AtomicU64, Ordering};
 use ctrail_core::Action;
 use ctrail_core::mcts::SelectionRule;
@@ -68,13 +68,6 @@ const STOP: u64 = u64::MAX;
 const WARM_UP: u64 = 2_000;
 
 fn main() -> Res<()> {
-    let args: Vec<String> = std::env::args().collect();
-    let arg = |name: &str| {
-        args.iter()
-            .position(|a| a == name)
-            .and_then(|i| args.get(i + 1))
-            .cloned()
-    };
     if let (Some(prefix), Some(root)) = (arg("--echo-iceoryx2"), arg("--root")) {
         return echo_iceoryx2(&ipc_args(prefix, root.into()));
     }

@@ -17,7 +17,7 @@
 
 mod common;
 
-use common::{Summary, elapsed_ns, load_average, summarise};
+use common::{Summary, arg, elapsed_ns, load_average, summarise};
 use core::time::Duration;
 use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_ipc::link::{self, IpcArgs, Link, PlanSubscriber};
@@ -34,13 +34,6 @@ const EPISODE: u64 = 0xBE7C_4000;
 const HUNG: Duration = Duration::from_secs(120);
 
 fn main() -> Res<()> {
-    let args: Vec<String> = std::env::args().collect();
-    let arg = |name: &str| {
-        args.iter()
-            .position(|a| a == name)
-            .and_then(|i| args.get(i + 1))
-            .cloned()
-    };
     let messages: usize = arg("--messages").map_or(Ok(2_000), |m| m.parse())?;
     let ctrail = arg("--ctrail").map_or_else(
         || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/release/ctrail"),

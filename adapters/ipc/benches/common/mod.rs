@@ -1,7 +1,16 @@
-//! What the round-trip benches share: the machine's load and percentiles
-//! of round-trip times.
+//! What the round-trip benches share: their command line, the machine's
+//! load and percentiles of round-trip times.
 
 use std::time::Instant;
+
+/// The value after `name` on the command line, if given.
+pub fn arg(name: &str) -> Option<String> {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .cloned()
+}
 
 /// The load average over 1, 5 and 15 minutes, as `/proc/loadavg` says.
 pub fn load_average() -> String {
