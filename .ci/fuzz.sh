@@ -40,7 +40,11 @@ for t in "${targets[@]}"; do
     mkdir -p "$scratch/$t"
     # -O -a: optimised, with debug assertions (an overflow is a crash).
     status=0
-    cargo fuzz run -O -a "$t" "$scratch/$t" "seeds/$t" -- \
+    # regressions/<target>: inputs found by earlier runs and kept on purpose
+    # (docs/hostile.md), read like the seeds.
+    extra=()
+    [ -d "regressions/$t" ] && extra=("regressions/$t")
+    cargo fuzz run -O -a "$t" "$scratch/$t" "seeds/$t" "${extra[@]}" -- \
         -max_total_time="$seconds" -timeout="$bound" -rss_limit_mb=2048 \
         -print_final_stats=1 -artifact_prefix="$scratch/$t-" >"$scratch/$t.log" 2>&1 ||
         status=$?
