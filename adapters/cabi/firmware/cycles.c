@@ -66,7 +66,7 @@ static uint32_t float_bits(float f) {
     return pun.u;
 }
 
-/* FNV-1a over the plan's 136 bytes (no padding: the layout is pinned). */
+/* FNV-1a over the plan's 264 bytes (no padding: the layout is pinned). */
 static uint64_t plan_hash(const ctrail_plan_result *plan) {
     const unsigned char *bytes = (const unsigned char *)plan;
     uint64_t h = 0xcbf29ce484222325ull;

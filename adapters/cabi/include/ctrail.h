@@ -13,15 +13,16 @@
  * Memory and stack, measured on an emulated Cortex-M4F (thumbv7em, QEMU
  * mps2-an386, painted stack; `bash .ci/mcu.sh`, 2026-12-18, 3 to 17
  * vehicles, K = 50, depth 10):
- *   storage                 ctrail_planner_size(): 50 152 bytes on thumbv7em
- *                           (50 336 on x86_64): the planner, its two worlds,
+ *   storage                 ctrail_planner_size(): 50 208 bytes on thumbv7em
+ *                           (50 392 on x86_64; 2026-12-24): the planner, its two worlds,
  *                           one call's observation and parsed replies
  *   ctrail_config_default   no storage, a few bytes of stack
  *   ctrail_planner_init*    28.6 KB of stack, once per episode (the planner's
  *                           blank worlds pass through the stack once)
  *   ctrail_update           0.4 KB of stack
  *   ctrail_recall           8.4 KB of stack (6.5 KB when no reply names an action)
- *   ctrail_plan             4.4 KB of stack
+ *   ctrail_plan             5.9 KB of stack (4.4 KB before the RSS shield,
+ *                           SPEC §11; measured 2026-12-24)
  *   ctrail_plan_step        the three in one call; not measured apart
  * No call's stack grows with the number of vehicles or replies: every
  * capacity is fixed, and no cycle's call builds a world on the stack. */
@@ -60,7 +61,7 @@ enum ctrail_action { CTRAIL_LANE_LEFT = 0, CTRAIL_IDLE = 1, CTRAIL_LANE_RIGHT = 
 
 /* The planner's configuration (SPEC §3-§8). Fill it with
  * ctrail_config_default(), then change what you need. */
-typedef struct ctrail_config { /* 92 bytes */
+typedef struct ctrail_config { /* 96 bytes */
     uint32_t simulations; /* K, at least 1 (50) */
     uint32_t depth;       /* cut-off depth, 1 to CTRAIL_MAX_DEPTH (10) */
     float gamma;          /* discount (0.99) */
@@ -84,6 +85,8 @@ typedef struct ctrail_config { /* 92 bytes */
     uint8_t prior;        /* the prior, SPEC §7: 0 the mean of alpha, 1 one Dirichlet draw */
     uint8_t ablation;     /* CTRAIL_WITHOUT_* bits */
     uint8_t score;        /* PUCT's score, SPEC §8: 0 the trust blend, 1 the paper's */
+    uint8_t shield;       /* the RSS safety shield, SPEC §11: 1 on (ctrail), 0 off (paper) */
+    uint8_t reserved[3];  /* 0 */
 } ctrail_config;
 
 typedef struct ctrail_vehicle { /* 36 bytes; lane 0 is the leftmost */
@@ -126,7 +129,15 @@ typedef struct ctrail_pose {
     float x, y, heading;
 } ctrail_pose;
 
-typedef struct ctrail_plan_result { /* 136 bytes */
+typedef struct ctrail_veto { /* 24 bytes: one action the RSS shield vetoed, SPEC §11 */
+    uint8_t action;   /* enum ctrail_action */
+    uint8_t reason;   /* 0 it creates an RSS danger, 1 it leaves one worse than SLOWER would */
+    uint8_t reserved[2];
+    uint32_t vehicle; /* the vehicle that caused it */
+    float gap_lon, d_lon, gap_lat, d_lat; /* m, after the action: dangerous = both gaps below */
+} ctrail_veto;
+
+typedef struct ctrail_plan_result { /* 264 bytes */
     uint8_t action;          /* enum ctrail_action */
     uint8_t rule;            /* 0 trust-aware PUCT, 1 UCB1 */
     uint8_t degraded;        /* 0 none, 1 no valid answer, 2 low trust, 3 deadline missed */
@@ -137,13 +148,19 @@ typedef struct ctrail_plan_result { /* 136 bytes */
     float q[5];
     ctrail_pose predicted[CTRAIL_PREDICTED];
     uint64_t cycle;
+    uint8_t shield;     /* 0 off, 1 on, 2 on and every offered action vetoed (the plan is SLOWER) */
+    uint8_t veto_count; /* valid entries of vetoes */
+    uint8_t reserved[2];
+    ctrail_veto vetoes[5];
+    uint32_t reserved_tail;
 } ctrail_plan_result;
 
-_Static_assert(sizeof(ctrail_config) == 92, "ctrail_config layout");
+_Static_assert(sizeof(ctrail_config) == 96, "ctrail_config layout");
+_Static_assert(sizeof(ctrail_veto) == 24, "ctrail_veto layout");
 _Static_assert(sizeof(ctrail_vehicle) == 36, "ctrail_vehicle layout");
 _Static_assert(sizeof(ctrail_observation) == 1216, "ctrail_observation layout");
 _Static_assert(sizeof(ctrail_recall_report) == 32, "ctrail_recall_report layout");
-_Static_assert(sizeof(ctrail_plan_result) == 136, "ctrail_plan_result layout");
+_Static_assert(sizeof(ctrail_plan_result) == 264, "ctrail_plan_result layout");
 
 /* The storage one planner needs. */
 size_t ctrail_planner_size(void);

@@ -37,6 +37,7 @@ use ctrail_core::observation::{
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
 use ctrail_core::planner::{Ablation, Degradation, Plan, PlanError, Planner};
 use ctrail_core::policy::PriorRule;
+use ctrail_core::shield::VetoReason;
 use ctrail_core::sim::World;
 
 /// The planner behind the ABI: the core's capacities (32 neighbours, a
@@ -85,9 +86,10 @@ pub const CTRAIL_WITHOUT_DIRICHLET: u8 = 2;
 /// Ablation bit: fresh trust only, no EMA.
 pub const CTRAIL_WITHOUT_ADAPTIVE_UPDATE: u8 = 4;
 
-/// The planner's configuration (92 bytes): the search, the trust and the
-/// policy constants of SPEC §3–§8. [`ctrail_config_default`] fills it with
-/// the core's defaults; change any field after that.
+/// The planner's configuration (96 bytes): the search, the trust and the
+/// policy constants of SPEC §3–§8 and the RSS shield's switch (§11).
+/// [`ctrail_config_default`] fills it with the core's defaults; change any
+/// field after that.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CtrailConfig {
@@ -139,6 +141,12 @@ pub struct CtrailConfig {
     pub ablation: u8,
     /// PUCT's score (SPEC §8): 0 the trust blend, 1 the paper's.
     pub score: u8,
+    /// The RSS shield at the root of every search (SPEC §11): 1 on (the
+    /// ctrail profile's default), 0 off (paper's). Its distances keep
+    /// SPEC's defaults.
+    pub shield: u8,
+    /// Zero.
+    pub reserved: [u8; 3],
 }
 
 /// The profile of code `code` (0 ctrail, 1 paper).
@@ -195,6 +203,8 @@ impl CtrailConfig {
                 ScoreRule::TrustBlend => 0,
                 ScoreRule::Paper => 1,
             },
+            shield: u8::from(config.shield.enabled),
+            reserved: [0; 3],
         }
     }
 
@@ -223,7 +233,9 @@ impl CtrailConfig {
         let valid = self.simulations > 0
             && (1..=MAX_DEPTH as u32).contains(&self.depth)
             && floats.iter().chain(&self.weights).all(|v| v.is_finite())
-            && self.ablation & !all_bits == 0;
+            && self.ablation & !all_bits == 0
+            && self.shield <= 1
+            && self.reserved == [0; 3];
         let (Some(profile), Some(prior), Some(score)) = (
             profile_of(self.profile),
             [PriorRule::Mean, PriorRule::Draw].get(usize::from(self.prior)),
@@ -256,6 +268,7 @@ impl CtrailConfig {
         c.policy.eps = self.eps;
         c.policy.beta = self.beta;
         c.policy.gamma_diri = self.gamma_diri;
+        c.shield.enabled = self.shield == 1;
         let ablation = Ablation {
             without_trust: self.ablation & CTRAIL_WITHOUT_TRUST != 0,
             without_dirichlet: self.ablation & CTRAIL_WITHOUT_DIRICHLET != 0,
@@ -339,7 +352,32 @@ pub struct CtrailPose {
     pub heading: f32,
 }
 
-/// A plan (136 bytes).
+/// One root action the RSS shield vetoed (24 bytes, SPEC §11): the
+/// vehicle that caused it and that pair's gaps and safe distances after
+/// the action, m.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CtrailVeto {
+    /// The vetoed action (as [`CtrailPlan::action`]).
+    pub action: u8,
+    /// 0 the action creates the danger, 1 it leaves an existing one worse
+    /// than `SLOWER` would.
+    pub reason: u8,
+    /// Zero.
+    pub reserved: [u8; 2],
+    /// The vehicle.
+    pub vehicle: u32,
+    /// Longitudinal gap `|lon| - length`.
+    pub gap_lon: f32,
+    /// Safe longitudinal distance `d_lon`.
+    pub d_lon: f32,
+    /// Lateral gap `|lat| - width`.
+    pub gap_lat: f32,
+    /// Safe lateral distance `d_lat`.
+    pub d_lat: f32,
+}
+
+/// A plan (264 bytes).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct CtrailPlan {
@@ -363,6 +401,17 @@ pub struct CtrailPlan {
     pub predicted: [CtrailPose; PREDICTED_STEPS],
     /// The planner's cycle number.
     pub cycle: u64,
+    /// The RSS shield (SPEC §11): 0 off, 1 on, 2 on and every offered
+    /// action vetoed (the plan is `SLOWER`).
+    pub shield: u8,
+    /// How many of `vetoes` are filled.
+    pub veto_count: u8,
+    /// Zero.
+    pub reserved: [u8; 2],
+    /// The actions the shield vetoed, in action order.
+    pub vetoes: [CtrailVeto; 5],
+    /// Zero.
+    pub reserved_tail: u32,
 }
 
 /// What a recall found (32 bytes).
@@ -602,6 +651,26 @@ fn c_plan(plan: &Plan) -> CtrailPlan {
             y: step.pose.y,
             heading: step.pose.heading,
         };
+    }
+    if let Some(report) = &plan.shield {
+        out.shield = if report.all_vetoed { 2 } else { 1 };
+        // A report holds at most five vetoes.
+        out.veto_count = u8::try_from(report.vetoes.len()).unwrap_or(u8::MAX);
+        for (slot, v) in out.vetoes.iter_mut().zip(&report.vetoes) {
+            *slot = CtrailVeto {
+                action: v.action.index() as u8,
+                reason: match v.reason {
+                    VetoReason::Creates => 0,
+                    VetoReason::Worsens => 1,
+                },
+                reserved: [0; 2],
+                vehicle: v.vehicle,
+                gap_lon: v.check.gap_lon,
+                d_lon: v.check.d_lon,
+                gap_lat: v.check.gap_lat,
+                d_lat: v.check.d_lat,
+            };
+        }
     }
     out
 }
@@ -882,13 +951,19 @@ mod tests {
         assert_eq!(offset_of!(CtrailObservation, ego), 24);
         assert_eq!(offset_of!(CtrailObservation, neighbour_count), 60);
         assert_eq!(offset_of!(CtrailObservation, neighbours), 64);
-        assert_eq!(size_of::<CtrailPlan>(), 136);
+        assert_eq!(size_of::<CtrailPlan>(), 264);
+        assert_eq!(offset_of!(CtrailPlan, shield), 136);
+        assert_eq!(offset_of!(CtrailPlan, vetoes), 140);
+        assert_eq!(size_of::<CtrailVeto>(), 24);
+        assert_eq!(offset_of!(CtrailVeto, vehicle), 4);
+        assert_eq!(offset_of!(CtrailVeto, d_lat), 20);
         assert_eq!(offset_of!(CtrailPlan, c_t), 4);
         assert_eq!(offset_of!(CtrailPlan, visits), 28);
         assert_eq!(offset_of!(CtrailPlan, predicted), 68);
         assert_eq!(offset_of!(CtrailPlan, cycle), 128);
         assert_eq!(size_of::<CtrailPose>(), 12);
-        assert_eq!(size_of::<CtrailConfig>(), 92);
+        assert_eq!(size_of::<CtrailConfig>(), 96);
+        assert_eq!(offset_of!(CtrailConfig, shield), 92);
         assert_eq!(offset_of!(CtrailConfig, weights), 32);
         assert_eq!(offset_of!(CtrailConfig, profile), 88);
         assert_eq!(size_of::<CtrailRecallReport>(), 32);
@@ -918,8 +993,11 @@ mod tests {
         assert_eq!(CtrailConfig::from_core(&core, ablation), c);
         let paper = Config::for_profile(Profile::Paper);
         let p = CtrailConfig::from_core(&paper, Ablation::default());
-        assert_eq!((p.profile, p.prior, p.score), (1, 1, 1));
+        assert_eq!((p.profile, p.prior, p.score, p.shield), (1, 1, 1, 0));
         assert_eq!(p.to_core().unwrap().0, paper);
+        assert_eq!(c.shield, 1);
+        let off = CtrailConfig { shield: 0, ..c };
+        assert!(!off.to_core().unwrap().0.shield.enabled);
     }
 
     #[test]
@@ -945,6 +1023,11 @@ mod tests {
             CtrailConfig { score: 2, ..good },
             CtrailConfig {
                 ablation: 8,
+                ..good
+            },
+            CtrailConfig { shield: 2, ..good },
+            CtrailConfig {
+                reserved: [0, 1, 0],
                 ..good
             },
         ];

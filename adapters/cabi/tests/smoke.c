@@ -57,6 +57,7 @@ int main(void) {
     };
     ctrail_observation obs;
     ctrail_plan_result plan;
+    uint32_t vetoed = 0;
     for (uint64_t step = 0; step < 3; step++) {
         smoke_scene(&obs, step);
         float reward = step == 0 ? NAN : 0.8f;
@@ -76,10 +77,24 @@ int main(void) {
         CHECK(16, fabsf(prior - 1.0f) < 1e-4f);
         CHECK(17, plan.predicted_count >= 1 && plan.predicted_count <= CTRAIL_PREDICTED);
         CHECK(18, plan.predicted[0].x > obs.ego.x);
-        printf("cycle %llu: action %u, C_t %.3f, visits %u %u %u %u %u\n",
+        /* The shield is on by default; a vetoed action is never searched
+         * (unless all were, and the plan is SLOWER), and its pair is in
+         * RSS danger after it. */
+        CHECK(100, (plan.shield == 1 || plan.shield == 2) && plan.veto_count <= 5);
+        for (int k = 0; k < plan.veto_count; k++) {
+            const ctrail_veto *v = &plan.vetoes[k];
+            CHECK(101, v->action <= CTRAIL_SLOWER && v->reason <= 1);
+            CHECK(102, v->gap_lon < v->d_lon && v->gap_lat < v->d_lat);
+            CHECK(103, plan.shield == 2 || plan.visits[v->action] == 0);
+            CHECK(108, k == 0 || v->action > plan.vetoes[k - 1].action);
+        }
+        vetoed += plan.veto_count;
+        printf("cycle %llu: action %u, C_t %.3f, visits %u %u %u %u %u, shield %u, vetoes %u\n",
                (unsigned long long)step, plan.action, plan.c_t, plan.visits[0], plan.visits[1],
-               plan.visits[2], plan.visits[3], plan.visits[4]);
+               plan.visits[2], plan.visits[3], plan.visits[4], plan.shield, plan.veto_count);
     }
+    /* The smoke scene's neighbours do make the shield veto, so 101-103 bite. */
+    CHECK(109, vetoed > 0);
 
     /* No valid answer: the plan degrades to UCB1 and still comes. */
     ctrail_text none[1] = {{NULL, 0}};
@@ -129,6 +144,7 @@ int main(void) {
     CHECK(91, paper.profile == 1 && paper.prior == 1 && paper.score == 1 && paper.gamma_diri == 0.3f);
     CHECK(92, config.prior == 0 && config.score == 0 && config.gamma_diri == 1.0f);
     CHECK(93, ctrail_config_for_profile(2, &paper) == CTRAIL_ERR_CONFIG);
+    CHECK(95, config.shield == 1 && paper.shield == 0);
     CHECK(94, ctrail_planner_init_with(storage, sizeof storage, &paper, 1) == CTRAIL_OK);
     ctrail_config bad = config;
     bad.depth = 0;
@@ -136,6 +152,16 @@ int main(void) {
     bad = config;
     bad.eta = NAN;
     CHECK(64, ctrail_planner_init_with(storage, sizeof storage, &bad, 1) == CTRAIL_ERR_CONFIG);
+    bad = config;
+    bad.shield = 2;
+    CHECK(104, ctrail_planner_init_with(storage, sizeof storage, &bad, 1) == CTRAIL_ERR_CONFIG);
+    /* The shield off: no report. */
+    ctrail_config open = config;
+    open.shield = 0;
+    CHECK(105, ctrail_planner_init_with(storage, sizeof storage, &open, 7) == CTRAIL_OK);
+    smoke_scene(&obs, 0);
+    CHECK(106, ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, NAN, false, &plan) == CTRAIL_OK);
+    CHECK(107, plan.shield == 0 && plan.veto_count == 0);
     config.simulations = 10;
     CHECK(65, ctrail_planner_init_with(storage, sizeof storage, &config, 7) == CTRAIL_OK);
     CHECK(66, ctrail_plan(storage, sizeof storage, false, &plan) == CTRAIL_ERR_NO_RECALL);
