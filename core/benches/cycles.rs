@@ -22,6 +22,9 @@
 //! - `eight`: smoke's scene with seven neighbours (8 vehicles), placed as
 //!   in smoke's dense cycle, with its five replies;
 //! - `dense`: smoke's dense cycle (16 neighbours, five replies).
+//!
+//! `CTRAIL_SHIELD=off` in the environment plans with the RSS shield off
+//! (SPEC §11; it is on in the defaults), for its cost side by side.
 
 use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
@@ -131,8 +134,17 @@ const GOOD: &str = "Action: Turn-Left\nRelation: [(659, 992, RightAhead), (659, 
 const GARBAGE: &str = "I cannot help with driving.";
 const DENSE: &str = "Action: Faster\nRelation: [(659, 1, Back)]";
 
+/// The defaults, with the shield off when `CTRAIL_SHIELD=off`.
+fn config() -> Config {
+    let mut c = Config::default();
+    if std::env::var("CTRAIL_SHIELD").is_ok_and(|v| v == "off") {
+        c.shield.enabled = false;
+    }
+    c
+}
+
 fn smoke() {
-    let mut p = Planner::<World>::new(Config::default(), Ablation::default(), 7);
+    let mut p = Planner::<World>::new(config(), Ablation::default(), 7);
     for step in 0..3 {
         let reward = if step == 0 { f32::NAN } else { 0.8 };
         cycle(
@@ -146,7 +158,7 @@ fn smoke() {
 }
 
 fn crowded(name: &str, neighbours: u32) {
-    let mut p = Planner::<World>::new(Config::default(), Ablation::default(), 3);
+    let mut p = Planner::<World>::new(config(), Ablation::default(), 3);
     cycle(
         name,
         &mut p,
