@@ -7,6 +7,8 @@
 //!
 //! ```sh
 //! cargo bench -p ctrail-host --bench episode -- --seeds 1000..1008 --reps 5
+//! # the search's rollouts stepped in 5 frames instead of 15 (opt-in):
+//! cargo bench -p ctrail-host --bench episode -- --rollout coarse:5
 //! ```
 //!
 //! A bench binary printing medians, not a criterion benchmark: an episode
@@ -15,12 +17,14 @@
 //! machine is shared). Each repetition runs every seed once, on one
 //! thread. Per repetition it prints the median milliseconds per episode
 //! and per policy step; at the end the medians over all episodes, the
-//! steps run (an episode ends early at a crash) and an FNV-1a hash of
-//! every action taken and the ego's x after it, so that two builds that
-//! must plan alike can be told apart from two that do not.
+//! steps run (an episode ends early at a crash), the crashes, and an
+//! FNV-1a hash of every action taken and the ego's x after it, so that
+//! two builds that must plan alike can be told apart from two that do
+//! not.
 
 use ctrail_core::Config;
 use ctrail_core::config::Profile;
+use ctrail_core::mcts::Rollout;
 use ctrail_core::observation::Scenario;
 use ctrail_core::planner::Ablation;
 use ctrail_host::behaviour::{highway_episode, run_synthetic, truthful};
@@ -36,12 +40,24 @@ struct Args {
     seeds: std::ops::Range<u64>,
     /// Repetitions of the whole seed range.
     reps: u32,
+    /// How the search's rollouts step (`SearchConfig::rollout`).
+    rollout: Rollout,
+}
+
+/// `exact` or `coarse:N` (`N` frames per rollout step).
+fn parse_rollout(text: &str) -> Res<Rollout> {
+    match text.split_once(':') {
+        None if text == "exact" => Ok(Rollout::Exact),
+        Some(("coarse", n)) => Ok(Rollout::Coarse { frames: n.parse()? }),
+        _ => Err(format!("--rollout takes exact or coarse:N, not {text}").into()),
+    }
 }
 
 fn parse_args() -> Res<Args> {
     let mut args = Args {
         seeds: 1000..1008,
         reps: 5,
+        rollout: Rollout::Exact,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -55,6 +71,7 @@ fn parse_args() -> Res<Args> {
                 args.seeds = a.parse()?..b.parse()?;
             }
             "--reps" => args.reps = value()?.parse()?,
+            "--rollout" => args.rollout = parse_rollout(&value()?)?,
             // cargo bench passes --bench to every bench binary.
             "--bench" => {}
             other => return Err(format!("unknown argument {other}").into()),
@@ -89,12 +106,14 @@ fn fnv1a(mut hash: u64, bytes: &[u8]) -> u64 {
 
 fn main() -> Res<()> {
     let args = parse_args()?;
-    let core = Config::for_profile(Profile::Ctrail);
+    let mut core = Config::for_profile(Profile::Ctrail);
+    core.search.rollout = args.rollout;
     println!(
-        "episode bench: highway, up to {} steps, K = {}, depth {}, ctrail profile, seeds {}..{}, {} reps",
+        "episode bench: highway, up to {} steps, K = {}, depth {}, rollout {:?}, ctrail profile, seeds {}..{}, {} reps",
         episode_steps(Scenario::Highway),
         core.search.simulations,
         core.search.depth,
+        core.search.rollout,
         args.seeds.start,
         args.seeds.end,
         args.reps
@@ -102,6 +121,7 @@ fn main() -> Res<()> {
     let mut per_episode = Vec::new();
     let mut per_step = Vec::new();
     let mut steps_run = 0usize;
+    let mut crashes = 0usize;
     let mut actions = 0xcbf2_9ce4_8422_2325_u64;
     for rep in 0..args.reps {
         let mut rep_episode = Vec::new();
@@ -118,6 +138,7 @@ fn main() -> Res<()> {
             rep_step.push(ms / steps as f64);
             if rep == 0 {
                 steps_run += log.steps.len();
+                crashes += usize::from(log.crashed);
                 for s in &log.steps {
                     actions = fnv1a(actions, &[s.cycle.plan.action as u8]);
                     actions = fnv1a(actions, &s.ego[0].to_bits().to_le_bytes());
@@ -133,11 +154,12 @@ fn main() -> Res<()> {
         );
     }
     println!(
-        "median {:.1} ms per episode, {:.2} ms per step ({} episodes); {} steps per repetition, actions hash {actions:#018x}",
+        "median {:.1} ms per episode, {:.2} ms per step ({} episodes); {} steps and {} crashes per repetition, actions hash {actions:#018x}",
         median(&mut per_episode),
         median(&mut per_step),
         per_episode.len(),
-        steps_run
+        steps_run,
+        crashes
     );
     Ok(())
 }

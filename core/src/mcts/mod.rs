@@ -4,5 +4,5 @@
 pub mod select;
 pub mod tree;
 
-pub use select::{FirstPlay, SearchConfig, SelectionRule};
+pub use select::{FirstPlay, Rollout, SearchConfig, SelectionRule};
 pub use tree::{Guidance, SearchError, SearchReport, Transition, Tree, WorldModel};

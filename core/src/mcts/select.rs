@@ -31,6 +31,29 @@ pub struct SearchConfig {
     pub trust_floor: f32,
     /// The value PUCT gives an action not yet tried at a visited node.
     pub first_play: FirstPlay,
+    /// How the random rollouts step the world model: `Exact` in both
+    /// profiles (issue 14's cheaper rollout is opt-in).
+    pub rollout: Rollout,
+}
+
+/// How the search's random rollouts (SPEC §8, paper Algorithm 1's
+/// `Rollout`) step the world model. The tree's own steps — selection and
+/// the expanded leaf's — are always exact; only the uniform random actions
+/// from the leaf to the cut-off may be stepped coarser (issue 14).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize, MaxSize)]
+pub enum Rollout {
+    /// Every rollout step is the world model's exact policy step.
+    #[default]
+    Exact,
+    /// A rollout step integrates the same policy step (the same time) in
+    /// `frames` frames instead of the model's own count (for the
+    /// simulator: `frames` frames of `1 / (frames · policy_frequency)` s,
+    /// in place of 15 of 1/15 s); 0 is refused ([`super::SearchError`]),
+    /// a count at or above the model's own is the exact step.
+    Coarse {
+        /// Frames per rollout step, at least 1.
+        frames: u16,
+    },
 }
 
 /// PUCT's exploration term (SPEC §8).
@@ -77,6 +100,7 @@ impl SearchConfig {
             c_uct: core::f32::consts::SQRT_2,
             trust_floor: 0.05,
             first_play: FirstPlay::OptimisticAtRoot,
+            rollout: Rollout::Exact,
         }
     }
 }

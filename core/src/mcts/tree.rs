@@ -9,7 +9,7 @@
 //! entries, nothing recurses, and a full arena only stops expansion (the
 //! refusals are counted in the report).
 
-use super::select::{self, FirstPlay, NodeStats, SearchConfig, SelectionRule};
+use super::select::{self, FirstPlay, NodeStats, Rollout, SearchConfig, SelectionRule};
 use crate::policy::ActionValues;
 use crate::relation::Pose;
 use crate::{Action, ActionSet, math};
@@ -44,6 +44,14 @@ pub trait WorldModel: Clone {
         into.clone_from(self);
         into.step(action)
     }
+    /// One policy step of a random rollout, stepped as `rollout` says
+    /// ([`SearchConfig::rollout`]); the search calls it for the rollout's
+    /// steps only. The default is [`WorldModel::step`], whatever `rollout`
+    /// says: a model without a cheaper step stays exact.
+    fn rollout_step(&mut self, action: Action, rollout: Rollout) -> Transition {
+        let _ = rollout;
+        self.step(action)
+    }
 }
 
 /// The outcome of one policy step of the world model.
@@ -66,6 +74,8 @@ pub enum SearchError {
     NoCapacity,
     /// The prior, trust or a search parameter is NaN or infinite.
     NonFinite,
+    /// A coarse rollout of 0 frames per step.
+    BadRollout,
 }
 
 impl fmt::Display for SearchError {
@@ -75,6 +85,7 @@ impl fmt::Display for SearchError {
             SearchError::NoSimulations => f.write_str("a search needs at least one simulation"),
             SearchError::NoCapacity => f.write_str("the node arena cannot hold the root"),
             SearchError::NonFinite => f.write_str("non-finite prior, trust or search parameter"),
+            SearchError::BadRollout => f.write_str("a coarse rollout needs at least one frame"),
         }
     }
 }
@@ -279,6 +290,9 @@ impl<const NODES: usize> Tree<NODES> {
         }
         if config.simulations == 0 {
             return Err(SearchError::NoSimulations);
+        }
+        if config.rollout == (Rollout::Coarse { frames: 0 }) {
+            return Err(SearchError::BadRollout);
         }
         let parameters = [
             guidance.trust,
@@ -521,8 +535,9 @@ fn sanitise(reward: f32) -> f32 {
     }
 }
 
-/// Uniform random actions of `allowed` from `steps` to the cut-off; the
-/// return is discounted from the leaf (its first reward counts in full).
+/// Uniform random actions of `allowed` from `steps` to the cut-off, each
+/// stepped as `config.rollout` says; the return is discounted from the
+/// leaf (its first reward counts in full).
 fn rollout<M: WorldModel, R: Rng + ?Sized>(
     model: &mut M,
     mut steps: usize,
@@ -536,7 +551,7 @@ fn rollout<M: WorldModel, R: Rng + ?Sized>(
     let mut weight = 1.0f32;
     while steps < depth && discount >= config.tau {
         let action = uniform_action(rng, allowed);
-        let transition = model.step(action);
+        let transition = model.rollout_step(action, config.rollout);
         value += weight * sanitise(transition.reward);
         if transition.terminal {
             break;
@@ -701,6 +716,93 @@ mod tests {
         }
         // Neither selection nor the random rollouts stepped a lane change.
         assert_eq!(LATERAL_STEPS.load(core::sync::atomic::Ordering::Relaxed), 0);
+    }
+
+    /// Steps of any [`Rolled`]: exact ones, and coarse rollout ones.
+    static EXACT_STEPS: core::sync::atomic::AtomicU32 = core::sync::atomic::AtomicU32::new(0);
+    static COARSE_STEPS: core::sync::atomic::AtomicU32 = core::sync::atomic::AtomicU32::new(0);
+
+    /// [`Line`] counting its steps: [`WorldModel::step`] in
+    /// [`EXACT_STEPS`], a coarse [`WorldModel::rollout_step`] of 3 frames
+    /// in [`COARSE_STEPS`] (both step the line alike).
+    #[derive(Clone, Copy)]
+    struct Rolled(Line);
+
+    impl WorldModel for Rolled {
+        fn step(&mut self, action: Action) -> Transition {
+            EXACT_STEPS.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
+            self.0.step(action)
+        }
+
+        fn rollout_step(&mut self, action: Action, rollout: Rollout) -> Transition {
+            if rollout == (Rollout::Coarse { frames: 3 }) {
+                COARSE_STEPS.fetch_add(1, core::sync::atomic::Ordering::Relaxed);
+                self.0.step(action)
+            } else {
+                self.step(action)
+            }
+        }
+
+        fn ego_pose(&self) -> Pose {
+            self.0.ego_pose()
+        }
+    }
+
+    #[test]
+    fn a_coarse_rollout_steps_only_the_rollouts_coarse() {
+        use core::sync::atomic::Ordering::Relaxed;
+        let root = Rolled(Line {
+            x: 0.0,
+            lane: 1,
+            wall: false,
+        });
+        let (simulations, depth) = (40u32, 10u32);
+        let exact = SearchConfig {
+            simulations,
+            depth,
+            // Every simulation runs to the cut-off.
+            tau: 0.0,
+            ..SearchConfig::default()
+        };
+        let coarse = SearchConfig {
+            rollout: Rollout::Coarse { frames: 3 },
+            ..exact
+        };
+        let g = guidance(SelectionRule::TrustPuct, [0.2; 5]);
+        let mut tree: Tree = Tree::new();
+        let a = tree.search(&root, &g, &exact, &mut Pcg32::seed_from_u64(5));
+        assert_eq!(
+            COARSE_STEPS.load(Relaxed),
+            0,
+            "an exact search steps nothing coarse"
+        );
+        // Every step of every simulation, and the report's prediction.
+        let predicted = PREDICTED_STEPS as u32;
+        let tree_steps_before = EXACT_STEPS.load(Relaxed);
+        assert_eq!(tree_steps_before, simulations * depth + predicted);
+        let b = tree.search(&root, &g, &coarse, &mut Pcg32::seed_from_u64(5));
+        // Here a coarse step is the exact one: the same search.
+        assert_eq!(a, b);
+        let (tree_steps, rollout_steps) = (
+            EXACT_STEPS.load(Relaxed) - tree_steps_before - predicted,
+            COARSE_STEPS.load(Relaxed),
+        );
+        assert_eq!(tree_steps + rollout_steps, simulations * depth);
+        // Each simulation steps its tree path exactly (at least one step),
+        // and the tree is shallower than the cut-off.
+        assert!(tree_steps >= simulations, "{tree_steps}");
+        assert!(
+            rollout_steps > tree_steps,
+            "{rollout_steps} vs {tree_steps}"
+        );
+        let none = SearchConfig {
+            rollout: Rollout::Coarse { frames: 0 },
+            ..exact
+        };
+        assert_eq!(
+            tree.search(&root, &g, &none, &mut Pcg32::seed_from_u64(5)),
+            Err(SearchError::BadRollout)
+        );
     }
 
     fn guidance(rule: SelectionRule, prior: ActionValues) -> Guidance {

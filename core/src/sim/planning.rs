@@ -18,9 +18,9 @@ use super::scenario::{
     intersection_rules, merge_road_into, roundabout_road_into,
 };
 use super::setup::{ROUNDABOUT_DURATION, sim_config};
-use super::{SimError, Vec2, VehicleInit, World};
+use super::{SimError, StepOutcome, Vec2, VehicleInit, World};
 use crate::VehicleId;
-use crate::mcts::{Transition, WorldModel};
+use crate::mcts::{Rollout, Transition, WorldModel};
 use crate::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use crate::planner::PlanningModel;
 use crate::relation::Pose;
@@ -349,6 +349,24 @@ fn kinematic<const N: usize, const L: usize>(world: &World<N, L>, v: &Vehicle) -
     }
 }
 
+/// The search's view of a simulator step; a simulator error ends the
+/// simulation with reward 0. SPEC §8: off road ends a simulation in every
+/// scenario, even where the episode itself goes on (highway-env's
+/// `offroad_terminal` is false): the search must not value a future beyond
+/// leaving the road.
+fn transition(step: Result<StepOutcome, SimError>) -> Transition {
+    match step {
+        Ok(out) => Transition {
+            reward: out.reward,
+            terminal: out.ends_episode(),
+        },
+        Err(_) => Transition {
+            reward: 0.0,
+            terminal: true,
+        },
+    }
+}
+
 impl<const N: usize, const L: usize> WorldModel for World<N, L> {
     /// highway-env's intersection-v0 offers no lane change
     /// (`DiscreteMetaAction(lateral=False)`); the other scenarios all five.
@@ -358,19 +376,15 @@ impl<const N: usize, const L: usize> WorldModel for World<N, L> {
 
     /// One policy step; a simulator error ends the simulation with reward 0.
     fn step(&mut self, action: Action) -> Transition {
-        match World::step(self, action) {
-            // SPEC §8: off road ends a simulation in every scenario, even
-            // where the episode itself goes on (highway-env's
-            // `offroad_terminal` is false): the search must not value a
-            // future beyond leaving the road.
-            Ok(out) => Transition {
-                reward: out.reward,
-                terminal: out.terminated || out.truncated || out.crashed || !out.on_road,
-            },
-            Err(_) => Transition {
-                reward: 0.0,
-                terminal: true,
-            },
+        transition(World::step(self, action))
+    }
+
+    /// A coarse rollout step is [`World::step_coarse`]; an exact one
+    /// [`WorldModel::step`].
+    fn rollout_step(&mut self, action: Action, rollout: Rollout) -> Transition {
+        match rollout {
+            Rollout::Exact => WorldModel::step(self, action),
+            Rollout::Coarse { frames } => transition(World::step_coarse(self, action, frames)),
         }
     }
 

@@ -477,7 +477,8 @@ impl<const N: usize, const L: usize> World<N, L> {
         &mut self,
         command: impl FnMut(u16) -> Option<Action>,
     ) -> Result<StepOutcome, SimError> {
-        self.step_frames(command, |_, _| {})
+        let (frames, clock) = (self.config.frames_per_step(), self.clock());
+        self.step_frames(frames, clock, command, |_, _| {})
     }
 
     /// [`World::step`] that shows `after_frame` every vehicle after each
@@ -490,17 +491,50 @@ impl<const N: usize, const L: usize> World<N, L> {
         action: Action,
         after_frame: impl FnMut(u16, &[Vehicle]),
     ) -> Result<StepOutcome, SimError> {
-        self.step_frames(|frame| (frame == 0).then_some(action), after_frame)
+        let (frames, clock) = (self.config.frames_per_step(), self.clock());
+        self.step_frames(
+            frames,
+            clock,
+            |frame| (frame == 0).then_some(action),
+            after_frame,
+        )
     }
 
+    /// [`World::step`] integrated in `frames` frames of
+    /// `1 / (frames · policy_frequency)` s instead of the configuration's
+    /// `simulation_frequency / policy_frequency` frames: the same policy
+    /// step (the same time passes, the same rewards and end conditions),
+    /// cheaper and less exact — what a coarse rollout of the search steps
+    /// (issue 14, [`crate::mcts::select::Rollout::Coarse`]). `frames` at or
+    /// above the configuration's own (or 0) is [`World::step`] itself.
+    pub fn step_coarse(&mut self, action: Action, frames: u16) -> Result<StepOutcome, SimError> {
+        let exact = self.config.frames_per_step();
+        if frames == 0 || frames >= exact {
+            return self.step(action);
+        }
+        let hz = frames.saturating_mul(self.config.policy_frequency);
+        let clock = Clock {
+            dt: 1.0 / f32::from(hz),
+            dt64: 1.0 / f64::from(hz),
+        };
+        self.step_frames(
+            frames,
+            clock,
+            |frame| (frame == 0).then_some(action),
+            |_, _| {},
+        )
+    }
+
+    /// One policy step of `frames` frames, each `clock` long.
     fn step_frames(
         &mut self,
+        frames: u16,
+        clock: Clock,
         mut command: impl FnMut(u16) -> Option<Action>,
         mut after_frame: impl FnMut(u16, &[Vehicle]),
     ) -> Result<StepOutcome, SimError> {
         let ego = self.ego_index().ok_or(SimError::NoEgo)?;
         self.time += 1.0 / f32::from(self.config.policy_frequency);
-        let frames = self.config.frames_per_step();
         let occupancy = &mut self.lanes.0;
         occupancy.clear();
         // The road stays as it is for the whole step.
@@ -516,7 +550,6 @@ impl<const N: usize, const L: usize> World<N, L> {
             occupancy.rebuild(&self.road, &self.vehicles, &self.objects);
         }
         let mut action = Action::Idle;
-        let clock = self.clock();
         for frame in 0..frames {
             let meta = command(frame);
             if let Some(a) = meta {
@@ -947,6 +980,41 @@ mod tests {
         assert!(a.vehicles().iter().all(Vehicle::is_finite));
         assert!((a.time() - 10.0).abs() < 1e-5);
         assert_eq!(a.frames(), 150);
+    }
+
+    #[test]
+    fn a_coarse_step_is_the_same_policy_step_in_fewer_frames() {
+        let cfg = HighwayConfig {
+            vehicles_count: 20,
+            ..HighwayConfig::default()
+        };
+        let start: World = spawn_highway(&cfg, SimConfig::default(), &mut rng(5)).unwrap();
+        // 0 frames, the configured 15 or more: the exact step, bit for bit.
+        for frames in [0, 15, 30] {
+            let (mut exact, mut coarse) = (start.clone(), start.clone());
+            for k in 0..4 {
+                let act = Action::ALL[k % 5];
+                assert_eq!(exact.step(act), coarse.step_coarse(act, frames));
+            }
+            assert_eq!(exact, coarse, "{frames} frames");
+        }
+        let (mut exact, mut coarse) = (start.clone(), start);
+        for _ in 0..3 {
+            let (e, c) = (
+                exact.step(Action::Faster).unwrap(),
+                coarse.step_coarse(Action::Faster, 5).unwrap(),
+            );
+            assert_eq!((e.crashed, e.on_road), (c.crashed, c.on_road));
+        }
+        // The same time passed in a third of the frames ...
+        assert_eq!(coarse.frames(), 15);
+        assert_eq!(exact.frames(), 45);
+        assert_eq!(coarse.time().to_bits(), exact.time().to_bits());
+        // ... to nearly the same place, by a different integration.
+        let (e, c) = (exact.ego().unwrap(), coarse.ego().unwrap());
+        assert!((e.position.x - c.position.x).abs() < 1.0, "{e:?} vs {c:?}");
+        assert!((e.speed - c.speed).abs() < 0.5, "{e:?} vs {c:?}");
+        assert_ne!(e.position.x.to_bits(), c.position.x.to_bits());
     }
 
     #[test]
