@@ -19,6 +19,18 @@
 //!
 //! - `plan/vehicles/n`: only `plan()` is timed; `recall` before and
 //!   `update` after it run outside the timing (`iter_custom`).
+//! - `plan/shield_off/16`: the same at 16 vehicles with the RSS shield off
+//!   (SPEC §11; on in the defaults), run right after `plan/vehicles/16` on
+//!   the same scenes, for the shield's cost side by side (issue 12's goal:
+//!   at most 10 % more with it). The two searches differ beyond the check
+//!   itself: a vetoed action is never expanded, so its visits go elsewhere.
+//!   `cargo bench -p ctrail-host --bench planner -- 'plan/.*/16'` runs the
+//!   pair alone.
+//! - The shield pair once more, paired call by call (after criterion, when
+//!   measuring): [`PAIRED_ROUNDS`] rounds, each planning the same scene
+//!   with the shield on and off, in alternating order, so that a change of
+//!   the machine's load hits both alike (criterion's two runs are seconds
+//!   apart, and on a shared machine their ratio swings by tens of %).
 //! - `recall+update/vehicles/16`: `recall()` (world model built from the
 //!   observation, `world_from_observation`) then `update()`, both timed,
 //!   no `plan()` between them (so `update` skips its ego-step check, one
@@ -32,8 +44,8 @@
 //! Criterion prints `time` per call and `thrpt` in calls per second
 //! (`elem/s` = plans/s). At the end the bench prints a summary table of
 //! criterion's medians (µs per call, calls per second, against the targets
-//! `plan()` ≤ 10 ms at 16 vehicles and `recall()` + `update()` ≤ 20 µs) and
-//! `size_of::<Planner<World>>()`, and writes the same as JSON to
+//! `plan()` ≤ 10 ms at 16 vehicles and `recall()` + `update()` ≤ 20 µs, the
+//! shield's ≤ 10 %) and `size_of::<Planner<World>>()`, and writes the same as JSON to
 //! `<target>/bench/planner.json`.
 
 use std::hint::black_box;
@@ -72,6 +84,15 @@ const SEED: u64 = 7;
 /// Targets of issue 4, item 6.
 const PLAN_TARGET_US: f64 = 10_000.0;
 const RECALL_UPDATE_TARGET_US: f64 = 20.0;
+/// Vehicles of the shield-off `plan()` run.
+const SHIELD_VEHICLES: u16 = 16;
+/// Issue 12's goal: a cycle with the shield at most this much slower.
+const SHIELD_TARGET_RATIO: f64 = 1.10;
+/// Rounds of the paired shield comparison (one plan each way per round),
+/// after [`PAIRED_WARM_UP`] untimed ones.
+const PAIRED_ROUNDS: usize = 300;
+/// Untimed rounds before the paired comparison's.
+const PAIRED_WARM_UP: usize = 20;
 
 /// The planner at its defaults.
 type DefaultPlanner = Planner<World>;
@@ -185,7 +206,14 @@ fn scenes(vehicles: u16) -> Result<Vec<Scene>, String> {
 }
 
 fn planner() -> DefaultPlanner {
-    DefaultPlanner::new(Config::default(), Ablation::default(), SEED)
+    planner_with(true)
+}
+
+/// The defaults, with the RSS shield (SPEC §11) on or off.
+fn planner_with(shield: bool) -> DefaultPlanner {
+    let mut config = Config::default();
+    config.shield.enabled = shield;
+    DefaultPlanner::new(config, Ablation::default(), SEED)
 }
 
 /// Prints how the first cycle of each scene is planned (rule, trust), so a
@@ -208,7 +236,8 @@ fn describe(vehicles: u16, pool: &[Scene]) -> Vec<u64> {
                 counts.push(steps);
                 eprintln!(
                     "  {vehicles} vehicles, scene {}: {} neighbours, {}/{} valid replies, C_t {:.3}, \
-                 rule {:?}{}, {} simulations, {steps} model steps, root visits {:?}, choice {:?}",
+                 rule {:?}{}, {} simulations, {steps} model steps, root visits {:?}, \
+                 {} vetoed, choice {:?}",
                     k + 1,
                     s.observation.neighbours.len(),
                     r.valid_answers,
@@ -219,6 +248,7 @@ fn describe(vehicles: u16, pool: &[Scene]) -> Vec<u64> {
                         .map_or(String::new(), |d| format!(" (degraded: {})", d.name())),
                     plan.simulations,
                     plan.root.map(|a| a.visits),
+                    plan.shield.as_ref().map_or(0, |r| r.vetoes.len()),
                     plan.action,
                 );
             }
@@ -242,25 +272,66 @@ fn bench_plan(c: &mut Criterion, pools: &[(u16, Vec<Scene>)]) {
     group.warm_up_time(Duration::from_secs(2));
     group.measurement_time(Duration::from_secs(6));
     for (vehicles, pool) in pools {
-        group.bench_with_input(BenchmarkId::new("vehicles", vehicles), pool, |b, pool| {
-            let mut p = planner();
-            let mut next = pool.iter().cycle();
-            b.iter_custom(|iters| {
-                let mut timed = Duration::ZERO;
-                for _ in 0..iters {
-                    let Some(s) = next.next() else { break };
-                    let _ = p.recall_with_model(s.world.clone(), &s.observation, &s.answers);
-                    let start = Instant::now();
-                    let plan = black_box(p.plan(false));
-                    timed += start.elapsed();
-                    drop(plan);
-                    let _ = p.update(&s.next, s.reward);
-                }
-                timed
+        let shields: &[(&str, bool)] = if *vehicles == SHIELD_VEHICLES {
+            &[("vehicles", true), ("shield_off", false)]
+        } else {
+            &[("vehicles", true)]
+        };
+        for &(function, shield) in shields {
+            group.bench_with_input(BenchmarkId::new(function, vehicles), pool, |b, pool| {
+                let mut p = planner_with(shield);
+                let mut next = pool.iter().cycle();
+                b.iter_custom(|iters| {
+                    let mut timed = Duration::ZERO;
+                    for _ in 0..iters {
+                        let Some(s) = next.next() else { break };
+                        let _ = p.recall_with_model(s.world.clone(), &s.observation, &s.answers);
+                        let start = Instant::now();
+                        let plan = black_box(p.plan(false));
+                        timed += start.elapsed();
+                        drop(plan);
+                        let _ = p.update(&s.next, s.reward);
+                    }
+                    timed
+                });
             });
-        });
+        }
     }
     group.finish();
+}
+
+/// The paired shield comparison: per round, the same scene planned with
+/// the shield on and off (order alternating), each by its own planner that
+/// lives on from round to round; only `plan()` is timed. Returns the
+/// median µs with it, without it, and the ratio of the total times (on over
+/// off).
+fn paired_shield(pool: &[Scene]) -> Option<(f64, f64, f64)> {
+    let mut on = planner_with(true);
+    let mut off = planner_with(false);
+    let mut times: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    for round in 0..PAIRED_WARM_UP + PAIRED_ROUNDS {
+        let s = pool.get(round % pool.len().max(1))?;
+        let order = if round % 2 == 0 { [0, 1] } else { [1, 0] };
+        for k in order {
+            let p = if k == 0 { &mut on } else { &mut off };
+            let _ = p.recall_with_model(s.world.clone(), &s.observation, &s.answers);
+            let start = Instant::now();
+            let plan = black_box(p.plan(false));
+            let us = start.elapsed().as_secs_f64() * 1e6;
+            drop(plan);
+            let _ = p.update(&s.next, s.reward);
+            if round >= PAIRED_WARM_UP {
+                times.get_mut(k)?.push(us);
+            }
+        }
+    }
+    let [mut t_on, mut t_off] = times;
+    let total = t_on.iter().sum::<f64>() / t_off.iter().sum::<f64>();
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied()
+    };
+    Some((median(&mut t_on)?, median(&mut t_off)?, total))
 }
 
 /// A group for the recall benchmarks: one element per iteration, 60
@@ -397,8 +468,9 @@ fn median_ns(group: &str, function: &str, value: u16, since: SystemTime) -> Opti
     json.get("median")?.get("point_estimate")?.as_f64()
 }
 
-/// `plan_steps`: per vehicle count, the model steps of each scene's plan.
-fn summary(plan_steps: &[(u16, Vec<u64>)], since: SystemTime) {
+/// `plan_steps`: per vehicle count, the model steps of each scene's plan;
+/// `paired`: [`paired_shield`]'s figures.
+fn summary(plan_steps: &[(u16, Vec<u64>)], paired: Option<(f64, f64, f64)>, since: SystemTime) {
     let size = core::mem::size_of::<DefaultPlanner>();
     let mut rows = Vec::new();
     println!();
@@ -407,7 +479,8 @@ fn summary(plan_steps: &[(u16, Vec<u64>)], since: SystemTime) {
     println!("| benchmark | vehicles | median µs per call | calls per second | target |");
     println!("|---|---:|---:|---:|---|");
     let mut line = |name: &str, group: &str, vehicles: u16, target: Option<f64>| {
-        let Some(ns) = median_ns(group, "vehicles", vehicles, since) else {
+        let (group, function) = group.split_once('/').unwrap_or((group, "vehicles"));
+        let Some(ns) = median_ns(group, function, vehicles, since) else {
             println!("| {name} | {vehicles} | (not run) | | |");
             return;
         };
@@ -429,6 +502,9 @@ fn summary(plan_steps: &[(u16, Vec<u64>)], since: SystemTime) {
     };
     for (n, _) in plan_steps {
         line("plan()", "plan", *n, (*n == 16).then_some(PLAN_TARGET_US));
+        if *n == SHIELD_VEHICLES {
+            line("plan(), shield off", "plan/shield_off", *n, None);
+        }
     }
     line(
         "recall() + update()",
@@ -449,6 +525,36 @@ fn summary(plan_steps: &[(u16, Vec<u64>)], since: SystemTime) {
         RECALL_VEHICLES,
         None,
     );
+    let shield_ratio = median_ns("plan", "vehicles", SHIELD_VEHICLES, since)
+        .zip(median_ns("plan", "shield_off", SHIELD_VEHICLES, since))
+        .map(|(on, off)| on / off);
+    if let Some(ratio) = shield_ratio {
+        println!();
+        println!(
+            "shield cost at {SHIELD_VEHICLES} vehicles: plan() on / off = {ratio:.3} \
+             ({:+.1} %; goal ≤ {:+.0} %: {})",
+            (ratio - 1.0) * 100.0,
+            (SHIELD_TARGET_RATIO - 1.0) * 100.0,
+            if ratio <= SHIELD_TARGET_RATIO {
+                "met"
+            } else {
+                "MISSED"
+            }
+        );
+    }
+    if let Some((on, off, total)) = paired {
+        println!(
+            "shield cost, paired ({PAIRED_ROUNDS} rounds, the same scene both ways, order \
+             alternating): median plan() {on:.1} µs on, {off:.1} µs off, on / off = {:.3} \
+             (total time {total:.3}; goal ≤ {SHIELD_TARGET_RATIO:.2}: {})",
+            on / off,
+            if on / off <= SHIELD_TARGET_RATIO {
+                "met"
+            } else {
+                "MISSED"
+            }
+        );
+    }
     println!();
     println!(
         "size_of::<Planner<World>>() = {size} bytes (defaults: 32 neighbour slots, \
@@ -466,6 +572,14 @@ fn summary(plan_steps: &[(u16, Vec<u64>)], since: SystemTime) {
             "scenes_per_count": SCENES,
         },
         "results": rows,
+        "shield_on_over_off": shield_ratio,
+        "shield_paired": paired.map(|(on, off, total)| serde_json::json!({
+            "rounds": PAIRED_ROUNDS,
+            "median_on_us": on,
+            "median_off_us": off,
+            "on_over_off": on / off,
+            "total_on_over_off": total,
+        })),
         "plan_model_steps": plan_steps
             .iter()
             .map(|(n, steps)| serde_json::json!({ "vehicles": n, "per_scene": steps }))
@@ -517,5 +631,9 @@ fn main() {
     if !measured {
         return;
     }
-    summary(&steps, since);
+    let paired = pools
+        .iter()
+        .find(|(n, _)| *n == SHIELD_VEHICLES)
+        .and_then(|(_, pool)| paired_shield(pool));
+    summary(&steps, paired, since);
 }
