@@ -463,7 +463,8 @@ impl<const N: usize, const L: usize> World<N, L> {
     /// `AbstractEnv.step(action)`: one policy step, then the scenario's
     /// reward and end conditions for the ego.
     pub fn step(&mut self, action: Action) -> Result<StepOutcome, SimError> {
-        self.step_commanded(|frame| (frame == 0).then_some(action))
+        let (frames, clock) = (self.config.frames_per_step(), self.clock());
+        self.step_action(action, frames, clock)
     }
 
     /// One policy step whose meta-actions come from a controller that
@@ -517,6 +518,20 @@ impl<const N: usize, const L: usize> World<N, L> {
             dt: 1.0 / f32::from(hz),
             dt64: 1.0 / f64::from(hz),
         };
+        self.step_action(action, frames, clock)
+    }
+
+    /// `action` at frame 0 of a step of `frames` frames, each `clock`
+    /// long. [`World::step`] and [`World::step_coarse`] share this one
+    /// instance of [`World::step_frames`], so that the frame stays inlined
+    /// into it: a second instance put the frame out of line, 1 % more
+    /// instructions per exact cycle on a Cortex-M4F.
+    fn step_action(
+        &mut self,
+        action: Action,
+        frames: u16,
+        clock: Clock,
+    ) -> Result<StepOutcome, SimError> {
         self.step_frames(
             frames,
             clock,
