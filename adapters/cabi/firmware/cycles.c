@@ -2,7 +2,8 @@
  * same on the emulated Cortex-M4F (mcu.c) and on the host (host.c):
  * tests/smoke.c's highway scene (three cycles with a good, a garbage and a
  * failed reply, then one with no valid answer and one past the deadline),
- * then an 8-vehicle and a 16-neighbour scene. Per cycle it prints one
+ * then an 8-vehicle and a 16-neighbour scene, each with exact rollouts and
+ * with coarse ones of 3 and 5 frames per step (issue 14). Per cycle it prints one
  * `result` line (action, C_t bits, FNV-1a hash of the whole plan), which
  * the runner compares between host and MCU, and on the MCU the counts:
  * `instructions` (the cycle: update, recall and plan), `recall_instructions`,
@@ -141,10 +142,14 @@ static int measured_cycle(const char *name, const ctrail_observation *obs, const
     return status != CTRAIL_OK || recalled != CTRAIL_OK || planned != CTRAIL_OK;
 }
 
-/* A fresh planner with the defaults, its stack measured (MCU). */
-static int measured_init(uint64_t seed) {
+/* A fresh planner with the defaults, its rollouts stepped in
+ * `rollout_frames` frames (0 exact, the default), its stack measured (MCU). */
+static int measured_init(uint64_t seed, uint8_t rollout_frames) {
+    ctrail_config config;
+    if (ctrail_config_default(&config) != CTRAIL_OK) return 1;
+    config.rollout_frames = rollout_frames;
     probe_start();
-    int32_t status = ctrail_planner_init(storage, sizeof storage, seed);
+    int32_t status = ctrail_planner_init_with(storage, sizeof storage, &config, seed);
     probe_cost cost = probe_stop();
     if (probe_counts()) {
         put_line("init_instructions", cost.instructions);
@@ -180,7 +185,7 @@ int cycles_main(void) {
     ctrail_observation obs;
     int failed = 0;
 
-    if (measured_init(7)) return 4;
+    if (measured_init(7, 0)) return 4;
     for (uint64_t step = 0; step < 3; step++) {
         smoke_scene(&obs, step);
         failed |= measured_cycle("smoke", &obs, replies, 3, step == 0 ? not_a_number() : 0.8f, false) != 0;
@@ -198,13 +203,22 @@ int cycles_main(void) {
         replies[k].bytes = (const uint8_t *)faster;
         replies[k].len = faster_len;
     }
+    /* The dense scenes with exact rollouts (the default), then with issue
+     * 14's coarse rollouts of 3 and 5 frames per step. */
     static const uint32_t sizes[2] = {7, 16};
-    static const char *const names[2] = {"dense-8-vehicles", "dense-16-neighbours"};
-    for (int s = 0; s < 2; s++) {
-        if (measured_init(3)) return 5;
-        for (uint64_t step = 0; step < 3; step++) {
-            dense_scene(&obs, sizes[s], step);
-            failed |= measured_cycle(names[s], &obs, replies, 5, step == 0 ? not_a_number() : 0.8f, false) != 0;
+    static const uint8_t rollouts[3] = {0, 3, 5};
+    static const char *const names[3][2] = {
+        {"dense-8-vehicles", "dense-16-neighbours"},
+        {"dense-8-vehicles-coarse-3", "dense-16-neighbours-coarse-3"},
+        {"dense-8-vehicles-coarse-5", "dense-16-neighbours-coarse-5"},
+    };
+    for (int r = 0; r < 3; r++) {
+        for (int s = 0; s < 2; s++) {
+            if (measured_init(3, rollouts[r])) return 5;
+            for (uint64_t step = 0; step < 3; step++) {
+                dense_scene(&obs, sizes[s], step);
+                failed |= measured_cycle(names[r][s], &obs, replies, 5, step == 0 ? not_a_number() : 0.8f, false) != 0;
+            }
         }
     }
     put_line("cycles", (uint64_t)cycle_number);

@@ -86,7 +86,9 @@ typedef struct ctrail_config { /* 96 bytes */
     uint8_t ablation;     /* CTRAIL_WITHOUT_* bits */
     uint8_t score;        /* PUCT's score, SPEC §8: 0 the trust blend, 1 the paper's */
     uint8_t shield;       /* the RSS safety shield, SPEC §11: 1 on (ctrail), 0 off (paper) */
-    uint8_t reserved[3];  /* 0 */
+    uint8_t rollout_frames; /* the search's random rollouts: 0 exact, n a step in n frames instead
+                             * of 15 (15 or more is exact); the tree's own steps stay exact (0) */
+    uint8_t reserved[2];  /* 0 */
 } ctrail_config;
 
 typedef struct ctrail_vehicle { /* 36 bytes; lane 0 is the leftmost */

@@ -28,9 +28,9 @@ use core::mem::{align_of, size_of};
 use core::ptr::addr_of_mut;
 use ctrail_core::Config;
 use ctrail_core::config::Profile;
-use ctrail_core::mcts::SelectionRule;
 use ctrail_core::mcts::select::ScoreRule;
 use ctrail_core::mcts::tree::{MAX_DEPTH, PREDICTED_STEPS};
+use ctrail_core::mcts::{Rollout, SelectionRule};
 use ctrail_core::observation::{
     DEFAULT_NEIGHBOURS, Observation, RoadObservation, Scenario, VehicleObservation,
 };
@@ -145,8 +145,13 @@ pub struct CtrailConfig {
     /// ctrail profile's default), 0 off (paper's). Its distances keep
     /// SPEC's defaults.
     pub shield: u8,
+    /// Frames per step of the search's random rollouts (issue 14's coarse
+    /// rollout, `SearchConfig::rollout`): 0 exact (the default), `n` a
+    /// rollout step integrated in `n` frames instead of 15; `n` at or
+    /// above 15 is the exact step. The tree's own steps stay exact.
+    pub rollout_frames: u8,
     /// Zero.
-    pub reserved: [u8; 3],
+    pub reserved: [u8; 2],
 }
 
 /// The profile of code `code` (0 ctrail, 1 paper).
@@ -204,7 +209,12 @@ impl CtrailConfig {
                 ScoreRule::Paper => 1,
             },
             shield: u8::from(config.shield.enabled),
-            reserved: [0; 3],
+            // A count past 255 steps exactly, as 255 does.
+            rollout_frames: match s.rollout {
+                Rollout::Exact => 0,
+                Rollout::Coarse { frames } => u8::try_from(frames).unwrap_or(u8::MAX),
+            },
+            reserved: [0; 2],
         }
     }
 
@@ -235,7 +245,7 @@ impl CtrailConfig {
             && floats.iter().chain(&self.weights).all(|v| v.is_finite())
             && self.ablation & !all_bits == 0
             && self.shield <= 1
-            && self.reserved == [0; 3];
+            && self.reserved == [0; 2];
         let (Some(profile), Some(prior), Some(score)) = (
             profile_of(self.profile),
             [PriorRule::Mean, PriorRule::Draw].get(usize::from(self.prior)),
@@ -269,6 +279,12 @@ impl CtrailConfig {
         c.policy.beta = self.beta;
         c.policy.gamma_diri = self.gamma_diri;
         c.shield.enabled = self.shield == 1;
+        c.search.rollout = match self.rollout_frames {
+            0 => Rollout::Exact,
+            frames => Rollout::Coarse {
+                frames: u16::from(frames),
+            },
+        };
         let ablation = Ablation {
             without_trust: self.ablation & CTRAIL_WITHOUT_TRUST != 0,
             without_dirichlet: self.ablation & CTRAIL_WITHOUT_DIRICHLET != 0,
@@ -964,6 +980,7 @@ mod tests {
         assert_eq!(size_of::<CtrailPose>(), 12);
         assert_eq!(size_of::<CtrailConfig>(), 96);
         assert_eq!(offset_of!(CtrailConfig, shield), 92);
+        assert_eq!(offset_of!(CtrailConfig, rollout_frames), 93);
         assert_eq!(offset_of!(CtrailConfig, weights), 32);
         assert_eq!(offset_of!(CtrailConfig, profile), 88);
         assert_eq!(size_of::<CtrailRecallReport>(), 32);
@@ -998,6 +1015,14 @@ mod tests {
         assert_eq!(c.shield, 1);
         let off = CtrailConfig { shield: 0, ..c };
         assert!(!off.to_core().unwrap().0.shield.enabled);
+        assert_eq!(c.rollout_frames, 0);
+        let coarse = CtrailConfig {
+            rollout_frames: 5,
+            ..c
+        };
+        let (core, ablation) = coarse.to_core().unwrap();
+        assert_eq!(core.search.rollout, Rollout::Coarse { frames: 5 });
+        assert_eq!(CtrailConfig::from_core(&core, ablation), coarse);
     }
 
     #[test]
@@ -1027,7 +1052,7 @@ mod tests {
             },
             CtrailConfig { shield: 2, ..good },
             CtrailConfig {
-                reserved: [0, 1, 0],
+                reserved: [0, 1],
                 ..good
             },
         ];

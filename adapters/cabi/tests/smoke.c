@@ -162,6 +162,17 @@ int main(void) {
     smoke_scene(&obs, 0);
     CHECK(106, ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, NAN, false, &plan) == CTRAIL_OK);
     CHECK(107, plan.shield == 0 && plan.veto_count == 0);
+    /* The coarse rollout (issue 14): exact by default, opt-in by frames. */
+    CHECK(110, config.rollout_frames == 0 && paper.rollout_frames == 0);
+    bad = config;
+    bad.reserved[1] = 1;
+    CHECK(111, ctrail_planner_init_with(storage, sizeof storage, &bad, 1) == CTRAIL_ERR_CONFIG);
+    ctrail_config coarse = config;
+    coarse.rollout_frames = 5;
+    CHECK(112, ctrail_planner_init_with(storage, sizeof storage, &coarse, 7) == CTRAIL_OK);
+    CHECK(113, ctrail_plan_step(storage, sizeof storage, &obs, replies, 3, NAN, false, &plan) == CTRAIL_OK);
+    CHECK(114, plan.action <= CTRAIL_SLOWER);
+    CHECK(115, plan.visits[0] + plan.visits[1] + plan.visits[2] + plan.visits[3] + plan.visits[4] == 50);
     config.simulations = 10;
     CHECK(65, ctrail_planner_init_with(storage, sizeof storage, &config, 7) == CTRAIL_OK);
     CHECK(66, ctrail_plan(storage, sizeof storage, false, &plan) == CTRAIL_ERR_NO_RECALL);
