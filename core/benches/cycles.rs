@@ -24,8 +24,11 @@
 //! - `dense`: smoke's dense cycle (16 neighbours, five replies).
 //!
 //! `CTRAIL_SHIELD=off` in the environment plans with the RSS shield off
-//! (SPEC §11; it is on in the defaults), for its cost side by side.
+//! (SPEC §11; it is on in the defaults), for its cost side by side;
+//! `CTRAIL_ROLLOUT=N` steps the search's random rollouts in `N` frames
+//! (issue 14's opt-in coarse rollout; exact in the defaults).
 
+use ctrail_core::mcts::Rollout;
 use ctrail_core::observation::{Observation, RoadObservation, Scenario, VehicleObservation};
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
 use ctrail_core::planner::{Ablation, Plan, Planner};
@@ -134,11 +137,18 @@ const GOOD: &str = "Action: Turn-Left\nRelation: [(659, 992, RightAhead), (659, 
 const GARBAGE: &str = "I cannot help with driving.";
 const DENSE: &str = "Action: Faster\nRelation: [(659, 1, Back)]";
 
-/// The defaults, with the shield off when `CTRAIL_SHIELD=off`.
+/// The defaults, with the shield off when `CTRAIL_SHIELD=off` and coarse
+/// rollouts of `N` frames when `CTRAIL_ROLLOUT=N`.
 fn config() -> Config {
     let mut c = Config::default();
     if std::env::var("CTRAIL_SHIELD").is_ok_and(|v| v == "off") {
         c.shield.enabled = false;
+    }
+    if let Some(frames) = std::env::var("CTRAIL_ROLLOUT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        c.search.rollout = Rollout::Coarse { frames };
     }
     c
 }
