@@ -81,6 +81,10 @@ pub enum FirstPlay {
     OptimisticAtRoot,
     /// The best value at every node.
     Optimistic,
+    /// At the root every offered action is tried once, in the order of the
+    /// PUCT weights (`P`, then the lower index), before any is tried twice;
+    /// deeper an untried action is valued 0.
+    EachAtRoot,
 }
 
 impl SearchConfig {

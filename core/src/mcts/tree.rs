@@ -388,8 +388,13 @@ impl<const NODES: usize> Tree<NODES> {
             .unwrap_or_default();
         match rule {
             SelectionRule::TrustPuct => {
+                if node == 0 && config.first_play == FirstPlay::EachAtRoot {
+                    if let Some(untried) = first_untried(&stats, &puct.ties, allowed) {
+                        return untried;
+                    }
+                }
                 let optimistic = match config.first_play {
-                    FirstPlay::Zero => false,
+                    FirstPlay::Zero | FirstPlay::EachAtRoot => false,
                     FirstPlay::OptimisticAtRoot => node == 0,
                     FirstPlay::Optimistic => true,
                 };
@@ -504,6 +509,22 @@ impl<const NODES: usize> Tree<NODES> {
         }
         predicted
     }
+}
+
+/// The untried action of `allowed` with the largest `weights`, ties to the
+/// lower index; `None` once every one has a visit.
+fn first_untried(stats: &NodeStats, weights: &ActionValues, allowed: ActionSet) -> Option<Action> {
+    let mut best: Option<(Action, f32)> = None;
+    for a in allowed.or_all().iter() {
+        if stats.n.get(a.index()).copied().unwrap_or(0) > 0 {
+            continue;
+        }
+        let w = weights.get(a.index()).copied().unwrap_or(0.0);
+        if best.is_none_or(|(_, bw)| w > bw) {
+            best = Some((a, w));
+        }
+    }
+    best.map(|(a, _)| a)
 }
 
 /// Most visits, then higher `Q`, then lower index (SPEC §8), among the
@@ -972,6 +993,55 @@ mod tests {
         };
         assert!(visits(FirstPlay::OptimisticAtRoot).iter().all(|&n| n >= 1));
         assert!(visits(FirstPlay::Zero).contains(&0));
+        assert!(visits(FirstPlay::EachAtRoot).iter().all(|&n| n >= 1));
+    }
+
+    /// Every action pays 0.9 a step, as on an open highway.
+    #[derive(Clone, Copy)]
+    struct Plateau;
+
+    impl WorldModel for Plateau {
+        fn step(&mut self, _: Action) -> Transition {
+            Transition {
+                reward: 0.9,
+                terminal: false,
+            }
+        }
+
+        fn ego_pose(&self) -> Pose {
+            Pose::default()
+        }
+    }
+
+    #[test]
+    fn a_confident_prior_can_keep_optimistic_first_play_from_the_other_actions() {
+        // Issue 11's probe: π = 0.9 on one action at C_t = 1, 20
+        // simulations, where every action pays well. The optimistic first
+        // play values an untried root action at Qn = 1, which the tried
+        // action's Qn = 0.9 plus its prior's bonus outweighs; only
+        // EachAtRoot tries every action once.
+        let prior = [0.025, 0.9, 0.025, 0.025, 0.025];
+        let visits = |first_play| {
+            let config = SearchConfig {
+                first_play,
+                simulations: 20,
+                ..SearchConfig::default()
+            };
+            let report = Tree::<256>::new()
+                .search(
+                    &Plateau,
+                    &guidance(SelectionRule::TrustPuct, prior),
+                    &config,
+                    &mut Pcg32::seed_from_u64(4),
+                )
+                .unwrap();
+            report.root.map(|r| r.visits)
+        };
+        let optimistic = visits(FirstPlay::OptimisticAtRoot);
+        assert!(optimistic.contains(&0), "{optimistic:?}");
+        let each = visits(FirstPlay::EachAtRoot);
+        assert!(each.iter().all(|&n| n >= 1), "{each:?}");
+        assert!(each[Action::Idle.index()] >= 10, "{each:?}");
     }
 
     #[test]
