@@ -1,24 +1,18 @@
-//! Issue 4's behaviour measures over closed-loop episodes, shared by the
-//! behaviour tests (`tests/tests/planner_behaviour.rs`) and the matrix of
-//! planner settings (`host/examples/behaviour_matrix.rs`): crashes, the
-//! course of `C_t`, and how evenly the root visits spread.
+//! The synthetic answer sources of the behaviour goals (issue 11's G1–G4,
+//! the evaluation's advice axis, `crate::eval::Advice`) and how evenly a
+//! plan's root visits spread:
 //!
-//! The three answer sources are the issue's: (a) correct relations and a
-//! sensible action ([`truthful`]), (b) the paper's error injection, 40 % of
-//! relations replaced by wrong ones from step 4 ([`injected`]); (c) replies
-//! that are no answer at all ([`Garbage`]).
+//! - [`truthful`]: correct relations and a sensible action from the
+//!   advisor, no format errors;
+//! - [`injected`]: the same with the paper's injection, 40 % of the
+//!   relations replaced by wrong ones from step 4;
+//! - [`Garbage`]: replies that are no answer at all, so every cycle
+//!   degrades.
 
-use crate::episode::{EpisodeConfig, EpisodeError, EpisodeLog, run_episode};
 use crate::llm::{LlmAnswer, LlmBackend, LlmCycle, LlmRequest};
-use crate::synthetic::{Advisor, SyntheticConfig, SyntheticLlm};
+use crate::synthetic::{Advisor, SyntheticConfig};
 use ctrail_core::Action;
 use ctrail_core::mcts::tree::RootAction;
-use ctrail_core::observation::Scenario;
-use ctrail_core::planner::Ablation;
-use ctrail_core::sim::setup::SceneConfig;
-
-/// Policy steps of a behaviour episode (issue 4: 10-step episodes).
-pub const STEPS: u32 = 10;
 
 /// The first step (0-based) whose root visits count toward the spread: the
 /// injection starts at step 4, i.e. index 3.
@@ -91,58 +85,6 @@ impl LlmBackend for Garbage {
     }
 }
 
-/// The issue's episode: highway at density 2 (the seen setting), `STEPS`
-/// steps, the scene and planner seeded by `seed`.
-#[must_use]
-pub fn highway_episode(seed: u64, ablation: Ablation) -> EpisodeConfig {
-    EpisodeConfig {
-        scenario: Scenario::Highway,
-        seed,
-        steps: STEPS,
-        ablation,
-        scene: SceneConfig::SEEN,
-        ..EpisodeConfig::default()
-    }
-}
-
-/// Runs `config` with the synthetic LLM `llm`, its seed set to the
-/// episode's.
-///
-/// # Errors
-/// When the episode cannot be spawned or stepped.
-pub fn run_synthetic(
-    config: &EpisodeConfig,
-    llm: SyntheticConfig,
-) -> Result<EpisodeLog, EpisodeError> {
-    let mut backend = SyntheticLlm::new(SyntheticConfig {
-        seed: config.seed,
-        ..llm
-    });
-    run_episode(config, &mut backend, |_| {})
-}
-
-/// Episodes that ended in a collision of the ego.
-#[must_use]
-pub fn crash_count(logs: &[EpisodeLog]) -> usize {
-    logs.iter().filter(|l| l.crashed).count()
-}
-
-/// Mean `C_t` per step over the episodes that reached it, `steps` entries
-/// (0 where none did).
-#[must_use]
-pub fn mean_trust_by_step(logs: &[EpisodeLog], steps: usize) -> Vec<f32> {
-    (0..steps)
-        .map(|k| {
-            let values: Vec<f32> = logs
-                .iter()
-                .filter_map(|l| l.steps.get(k))
-                .map(|s| s.cycle.trust.c_t)
-                .collect();
-            values.iter().sum::<f32>() / values.len().max(1) as f32
-        })
-        .collect()
-}
-
 /// How evenly a plan's root visits spread over the actions: their entropy
 /// divided by `ln |A|`, so 0 when one action took every visit and 1 when
 /// all took the same (0 for no visits).
@@ -161,18 +103,6 @@ pub fn root_visit_spread(root: &[RootAction]) -> f32 {
         })
         .sum();
     entropy / (Action::COUNT as f32).ln()
-}
-
-/// [`root_visit_spread`] averaged over every step from index `from` of
-/// every episode (0 when there is none).
-#[must_use]
-pub fn mean_root_visit_spread(logs: &[EpisodeLog], from: usize) -> f32 {
-    let spreads: Vec<f32> = logs
-        .iter()
-        .flat_map(|l| l.steps.iter().skip(from))
-        .map(|s| root_visit_spread(&s.cycle.plan.root))
-        .collect();
-    spreads.iter().sum::<f32>() / spreads.len().max(1) as f32
 }
 
 #[cfg(test)]

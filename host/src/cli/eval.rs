@@ -236,22 +236,7 @@ fn preset(name: GridArg) -> Grid {
             episodes: 10,
             ..defaults
         },
-        GridArg::Goals => Grid {
-            environments: vec![Environment::Simulated(Scenario::Highway, Setting::Seen)],
-            methods: vec![
-                Method::Ucb1,
-                Method::CTrail,
-                Method::Paper,
-                Method::WithoutTrust,
-            ],
-            budgets: vec![50, 10, 25],
-            advice: vec![Advice::Truthful, Advice::Injected, Advice::Garbage],
-            advisors: vec![AdvisorKind::Human, AdvisorKind::Expert],
-            seeds: 10,
-            episodes: 10,
-            highd: None,
-            ..defaults
-        },
+        GridArg::Goals => ctrail_host::eval::goals::grid(defaults),
     }
 }
 

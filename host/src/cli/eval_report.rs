@@ -210,6 +210,7 @@ pub fn markdown(eval: &Evaluation) -> String {
         headline_words(eval)
     );
     md.push_str(&paper_table(eval));
+    md.push_str(&ctrail_host::eval::goals::markdown(eval));
     md.push_str("\n## Every cell\n\n`–`: the axis does not apply (constant velocity has no budget, plain UCB1 asks no LLM, a replay has no world model to choose). Spread: mean normalised entropy of the root visits from step 4. C_t: mean over seeds at that step.\n\n");
     md.push_str(&cell_table(eval));
     md

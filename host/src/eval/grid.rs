@@ -561,6 +561,10 @@ pub struct Grid {
     pub highd: Option<HighdSource>,
     /// How to run the highway-env environments (needed when there are any).
     pub highway_env: Option<super::HighwayEnvRunner>,
+    /// Which of the cells the axes span run (every one, or only the
+    /// goals').
+    #[serde(default)]
+    pub selection: super::goals::Selection,
 }
 
 /// Policy steps of a highD replay segment.
@@ -597,6 +601,7 @@ impl Default for Grid {
                 recording: 1,
             }),
             highway_env: None,
+            selection: super::goals::Selection::All,
         }
     }
 }
@@ -654,7 +659,14 @@ impl Grid {
                                             aggressive,
                                         }
                                         .normalised(&self.profiles);
-                                        if !cells.iter().any(|c| c.same(&cell)) {
+                                        let selected = match self.selection {
+                                            super::goals::Selection::All => true,
+                                            super::goals::Selection::Goals => super::goals::reads(
+                                                &cell,
+                                                method.shield_by_default(&self.profiles),
+                                            ),
+                                        };
+                                        if selected && !cells.iter().any(|c| c.same(&cell)) {
                                             cells.push(cell);
                                         }
                                     }

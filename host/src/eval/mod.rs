@@ -41,6 +41,7 @@
 //! let crash_rates: Vec<_> = seeds.iter().map(|s| s.crash_rate()).collect();
 //! ```
 
+pub mod goals;
 mod grid;
 mod highway_env;
 mod run;
