@@ -388,10 +388,11 @@ impl<const NODES: usize> Tree<NODES> {
             .unwrap_or_default();
         match rule {
             SelectionRule::TrustPuct => {
-                if node == 0 && config.first_play == FirstPlay::EachAtRoot {
-                    if let Some(untried) = first_untried(&stats, &puct.ties, allowed) {
-                        return untried;
-                    }
+                if node == 0
+                    && config.first_play == FirstPlay::EachAtRoot
+                    && let Some(untried) = first_untried(&stats, &puct.ties, allowed)
+                {
+                    return untried;
                 }
                 let optimistic = match config.first_play {
                     FirstPlay::Zero | FirstPlay::EachAtRoot => false,
