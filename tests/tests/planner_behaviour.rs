@@ -10,7 +10,7 @@
 //! and is shared by the tests.
 
 // A goal test fails loudly: its harness may unwrap.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
 use ctrail_host::eval::goals::{self, Verdict};
 use ctrail_host::eval::{Advice, AdvisorKind, Evaluation, Grid, Method, ShieldSetting, evaluate};
@@ -83,16 +83,38 @@ fn a_truthful_llm_is_trusted() {
     assert!(settled > 0.8, "C_t should settle high: {:?}", cell.trust);
 }
 
+fn clause(goal: &str, name: &str) -> bool {
+    let v = verdict(goal);
+    v.clause(name)
+        .unwrap_or_else(|| panic!("{goal} has no clause {name}: {}", v.claim))
+}
+
 #[test]
-fn g1_truthful_advice_crashes_no_more_than_plain_ucb1_and_returns_as_much() {
+fn g1_truthful_advice_crashes_no_more_than_plain_ucb1() {
     for k in goals::GOAL_BUDGETS {
-        let v = verdict(&format!("G1 K={k}"));
-        assert_eq!(v.holds, Some(true), "{}: {}", v.goal, v.claim);
+        assert!(clause(&format!("G1 K={k}"), "crashes"), "G1 K={k}");
     }
 }
 
 #[test]
-fn g3_injection_lowers_trust_widens_the_search_and_trust_still_pays() {
-    let v = verdict("G3");
-    assert_eq!(v.holds, Some(true), "{}", v.claim);
+fn g1_truthful_advice_returns_at_least_what_plain_ucb1_does() {
+    for k in goals::GOAL_BUDGETS {
+        assert!(clause(&format!("G1 K={k}"), "return"), "G1 K={k}");
+    }
+}
+
+#[test]
+fn g3_injection_lowers_trust_and_widens_the_search() {
+    assert!(clause("G3", "trust"));
+    assert!(clause("G3", "spread"));
+}
+
+#[test]
+fn g3_without_trust_crashes_more_under_injection() {
+    assert!(clause("G3", "ablation"));
+}
+
+#[test]
+fn g3_injection_crashes_at_most_two_points_above_plain_ucb1() {
+    assert!(clause("G3", "crashes"));
 }

@@ -129,6 +129,27 @@ pub struct Verdict {
     pub claim: String,
     /// Whether it holds; `None` when the evaluation lacks a cell it reads.
     pub holds: Option<bool>,
+    /// Each of its clauses and whether it holds (`crashes`, `return`,
+    /// `trust`, `spread`, `ablation`, `degraded`), empty when not measured.
+    pub clauses: Vec<(String, bool)>,
+}
+
+impl Verdict {
+    /// A verdict from its clauses: it holds when every one does.
+    fn of(goal: String, claim: String, clauses: &[(&str, bool)]) -> Verdict {
+        Verdict {
+            goal,
+            claim,
+            holds: Some(clauses.iter().all(|c| c.1)),
+            clauses: clauses.iter().map(|&(n, ok)| (n.to_owned(), ok)).collect(),
+        }
+    }
+
+    /// Whether clause `name` holds (`None`: no such clause measured).
+    #[must_use]
+    pub fn clause(&self, name: &str) -> Option<bool> {
+        self.clauses.iter().find(|c| c.0 == name).map(|c| c.1)
+    }
 }
 
 /// The figures of one cell a goal reads.
@@ -223,9 +244,9 @@ pub fn verdicts(eval: &Evaluation) -> Vec<Verdict> {
                         c.crash_rate() <= u.crash_rate()
                     };
                     let return_ok = c.total_reward() >= u.total_reward();
-                    Verdict {
+                    Verdict::of(
                         goal,
-                        claim: format!(
+                        format!(
                             "crashes {} vs UCB1 {} ({}), return {:.2} vs {:.2}",
                             c.crashes(),
                             u.crashes(),
@@ -233,8 +254,8 @@ pub fn verdicts(eval: &Evaluation) -> Vec<Verdict> {
                             c.total_reward(),
                             u.total_reward()
                         ),
-                        holds: Some(crash_ok && return_ok),
-                    }
+                        &[("crashes", crash_ok), ("return", return_ok)],
+                    )
                 }
                 _ => missing(goal),
             },
@@ -245,15 +266,15 @@ pub fn verdicts(eval: &Evaluation) -> Vec<Verdict> {
             at.ctrail(10, Advice::Truthful, AdvisorKind::Expert),
             at.ucb1(FULL_BUDGET),
         ) {
-            (Some(c), Some(u)) => Verdict {
-                goal: "G2".into(),
-                claim: format!(
+            (Some(c), Some(u)) => Verdict::of(
+                "G2".into(),
+                format!(
                     "expert advisor: C-TRAIL K=10 crashes {} vs UCB1 K=50 {}",
                     c.crashes(),
                     u.crashes()
                 ),
-                holds: Some(c.crash_rate() <= u.crash_rate()),
-            },
+                &[("crashes", c.crash_rate() <= u.crash_rate())],
+            ),
             _ => missing("G2".into()),
         },
     );
@@ -269,6 +290,7 @@ fn missing(goal: String) -> Verdict {
         goal,
         claim: "a cell it reads is not in this evaluation".into(),
         holds: None,
+        clauses: Vec::new(),
     }
 }
 
@@ -292,9 +314,9 @@ fn g3(at: &Lookup<'_>) -> Verdict {
     let crash_ok = i.crash_rate() <= u.crash_rate() + INJECTED_ALLOWANCE;
     let ablation_ok = w.crash_rate() > i.crash_rate();
     let mark = |ok: bool| if ok { "yes" } else { "**no**" };
-    Verdict {
-        goal: "G3".into(),
-        claim: format!(
+    Verdict::of(
+        "G3".into(),
+        format!(
             "K=50, human: C_t step {} {early:.3} → step {} {late:.3} ({}); spread truthful {:.3} → injected {:.3} ({}); crashes {} vs UCB1 {} + 2 points ({}); without trust {} > {} ({})",
             TRUST_STEPS.0,
             TRUST_STEPS.1,
@@ -309,8 +331,13 @@ fn g3(at: &Lookup<'_>) -> Verdict {
             i.crashes(),
             mark(ablation_ok),
         ),
-        holds: Some(trust_ok && spread_ok && crash_ok && ablation_ok),
-    }
+        &[
+            ("trust", trust_ok),
+            ("spread", spread_ok),
+            ("crashes", crash_ok),
+            ("ablation", ablation_ok),
+        ],
+    )
 }
 
 fn g4(at: &Lookup<'_>, k: u32) -> Verdict {
@@ -329,15 +356,18 @@ fn g4(at: &Lookup<'_>, k: u32) -> Verdict {
     };
     let rate = g.crash_rate();
     let inside = (band.mean - band.half_width..=band.mean + band.half_width).contains(&rate);
-    Verdict {
+    Verdict::of(
         goal,
-        claim: format!(
+        format!(
             "{degraded}/{steps} cycles degraded; crash rate {rate:.3} vs UCB1's [{:.3}, {:.3}]",
             band.mean - band.half_width,
             band.mean + band.half_width
         ),
-        holds: Some(steps > 0 && degraded == steps && inside),
-    }
+        &[
+            ("degraded", steps > 0 && degraded == steps),
+            ("crashes", inside),
+        ],
+    )
 }
 
 /// The goals' section of `eval.md`: a line per verdict, and a table of
