@@ -599,7 +599,7 @@ fn shield_root<M: PlanningModel, const N: usize>(
     if !config.enabled {
         return Ok(None);
     }
-    shield::shield::<M, N>(model, scratch, &config.rss)
+    shield::shield::<M, N>(model, scratch, &config.rss, config.rule)
         .map(Some)
         .map_err(PlanError::Shield)
 }

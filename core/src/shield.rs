@@ -12,6 +12,21 @@
 //! would. `SLOWER` is stepped first: its margins for the vehicles already
 //! dangerous are kept (at most `K` of them), so no second world is held.
 //!
+//! SPEC §11 takes `SLOWER` for RSS's proper response, a brake. In
+//! highway-env's action space it is not always one: the ego's lowest
+//! target speed is 20 m/s, and there `SLOWER` keeps the speed, as `IDLE`
+//! does. Behind a slower car the literal rule then vetoes the one way out
+//! (a lane change that "creates" a milder danger with the car in the next
+//! lane) and keeps the ego closing in on the car ahead: measured on the
+//! goals' highway cells, C-TRAIL crashed in 28 of 100 episodes with the
+//! literal rule and 6 without the shield (`docs/behaviour.md`). So the
+//! default rule, [`VetoRule::NoWorseThanSlower`], vetoes an action SPEC's
+//! rule vetoes only when it also leaves the ego's worst longitudinal
+//! margin (over every vehicle in danger after it) below what `SLOWER`
+//! leaves: while braking is safe, SPEC's rule exactly; when braking is no
+//! way out either, the least dangerous of the actions stays open.
+//! [`VetoRule::Literal`] is SPEC's text.
+//!
 //! The search's own first expansions cannot serve as these predictions:
 //! the tree is open loop and keeps no states (each simulation re-runs the
 //! model from the root), and the set of root actions must be fixed before
@@ -34,6 +49,24 @@ pub struct ShieldConfig {
     pub enabled: bool,
     /// The distances' parameters.
     pub rss: RssConfig,
+    /// Which veto rule (the module's documentation says why two).
+    pub rule: VetoRule,
+}
+
+/// The veto rule of the shield.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum VetoRule {
+    /// SPEC §11 to the letter: an action that creates a danger, or leaves
+    /// an existing one's margin smaller than `SLOWER` would, is vetoed.
+    Literal,
+    /// SPEC §11's veto, kept only when the action also leaves the ego's
+    /// worst longitudinal margin `gap_lon - d_lon` (over every vehicle
+    /// dangerous after it) smaller than after `SLOWER`: when braking
+    /// resolves every danger this is the literal rule; when it does not
+    /// (`SLOWER` at the lowest target speed keeps the speed), an action no
+    /// more dangerous than it stays open.
+    #[default]
+    NoWorseThanSlower,
 }
 
 impl ShieldConfig {
@@ -44,6 +77,7 @@ impl ShieldConfig {
         ShieldConfig {
             enabled: profile == Profile::Ctrail,
             rss: RssConfig::default(),
+            rule: VetoRule::default(),
         }
     }
 }
@@ -158,13 +192,15 @@ impl ShieldReport {
 /// margin after `SLOWER` (`None`: not in that prediction).
 type Danger = (VehicleId, Option<f32>);
 
-/// The shield's veto over the actions `root` offers (SPEC §11), forking
-/// `root` into `scratch` (overwritten) for each prediction. `K` bounds the
-/// vehicles already dangerous in the observed state.
+/// The shield's veto over the actions `root` offers (SPEC §11) under
+/// `rule`, forking `root` into `scratch` (overwritten) for each
+/// prediction. `K` bounds the vehicles already dangerous in the observed
+/// state.
 pub fn shield<M: WorldModel + RssView, const K: usize>(
     root: &M,
     scratch: &mut M,
     config: &RssConfig,
+    rule: VetoRule,
 ) -> Result<ShieldReport, ShieldError> {
     config.validate()?;
     let mut dangers = observed_dangers::<M, K>(root, config)?;
@@ -174,6 +210,7 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
         *margin = pair_of(scratch, *id, config)?.map(|c| c.lon_margin());
     }
     let braking = worst_danger(scratch, Action::Slower, &dangers, config)?;
+    let braking_margin = worst_margin(scratch, config)?;
     let offered = root.actions().or_all();
     let mut vetoes = heapless::Vec::new();
     for action in offered.iter() {
@@ -182,7 +219,14 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
         } else {
             scratch.clone_from(root);
             scratch.step(action);
-            worst_danger(scratch, action, &dangers, config)?
+            let verdict = worst_danger(scratch, action, &dangers, config)?;
+            match rule {
+                VetoRule::Literal => verdict,
+                VetoRule::NoWorseThanSlower => match verdict {
+                    Some(v) => (worst_margin(scratch, config)? < braking_margin).then_some(v),
+                    None => None,
+                },
+            }
         };
         if let Some((vehicle, reason, check)) = verdict {
             // One veto per action at most, and at most COUNT actions.
@@ -261,6 +305,23 @@ fn worst_danger<M: RssView>(
     }
 }
 
+/// The smallest longitudinal margin `gap_lon - d_lon` of the vehicles
+/// dangerous in `predicted` (infinite when none is).
+fn worst_margin<M: RssView>(predicted: &M, config: &RssConfig) -> Result<f32, ShieldError> {
+    let ego = predicted.ego_rss();
+    let mut worst = f32::INFINITY;
+    let mut failure = None;
+    predicted.for_each_other_rss(|_, state| match rss::check(&ego, &state, config) {
+        Ok(c) if c.dangerous() => worst = crate::math::min(worst, c.lon_margin()),
+        Ok(_) => {}
+        Err(e) => failure = failure.or(Some(e)),
+    });
+    match failure {
+        Some(e) => Err(ShieldError::Rss(e)),
+        None => Ok(worst),
+    }
+}
+
 /// The ego's pair with vehicle `id` in `model`, if `id` is there.
 fn pair_of<M: RssView>(
     model: &M,
@@ -285,11 +346,13 @@ mod tests {
     use crate::relation::Pose;
 
     /// Cars on a straight road, one second a step: the ego's `FASTER` and
-    /// `SLOWER` change its speed by 5 m/s, a lane change is instant and
-    /// stays on the road; the others keep lane and speed.
+    /// `SLOWER` change its speed by 5 m/s (`SLOWER` not below
+    /// `min_speed`), a lane change is instant and stays on the road; the
+    /// others keep lane and speed.
     #[derive(Clone, Debug)]
     struct Road {
         lanes: i32,
+        min_speed: f32,
         ego: (f32, i32, f32),
         others: heapless::Vec<(VehicleId, f32, i32, f32), 4>,
     }
@@ -301,7 +364,7 @@ mod tests {
                 Action::LaneLeft if *lane > 0 => *lane -= 1,
                 Action::LaneRight if *lane + 1 < self.lanes => *lane += 1,
                 Action::Faster => *speed += 5.0,
-                Action::Slower => *speed -= 5.0,
+                Action::Slower => *speed = (*speed - 5.0).max(self.min_speed),
                 _ => {}
             }
             *x += *speed;
@@ -348,12 +411,13 @@ mod tests {
         world: &M,
         config: &RssConfig,
     ) -> Result<ShieldReport, ShieldError> {
-        shield::<M, 8>(world, &mut world.clone(), config)
+        shield::<M, 8>(world, &mut world.clone(), config, VetoRule::Literal)
     }
 
     fn road(lanes: i32, ego: (f32, i32, f32), others: &[(VehicleId, f32, i32, f32)]) -> Road {
         Road {
             lanes,
+            min_speed: 0.0,
             ego,
             others: others.iter().copied().collect(),
         }
@@ -365,6 +429,51 @@ mod tests {
             .iter()
             .map(|v| (v.action, v.vehicle, v.reason))
             .collect()
+    }
+
+    #[test]
+    fn where_slower_cannot_brake_the_milder_danger_of_a_lane_change_stays_open() {
+        // highway-env's ego at its lowest target speed (20 m/s), 20 m
+        // behind a car at 15 m/s in the left lane; a car at 18 m/s 25 m
+        // ahead in the right lane. SLOWER keeps 20 m/s, as IDLE does: the
+        // margin ahead falls to 10 - 32.9 m. LANE_RIGHT makes the right
+        // lane's car dangerous (18 - 26.75 m), milder than that.
+        let mut world = road(2, (0.0, 0, 20.0), &[(1, 20.0, 0, 15.0), (2, 25.0, 1, 18.0)]);
+        world.min_speed = 20.0;
+        let config = RssConfig::default();
+        let literal = shield::<Road, 8>(&world, &mut world.clone(), &config, VetoRule::Literal);
+        assert_eq!(
+            vetoed(&literal.unwrap()).as_slice(),
+            [
+                (Action::LaneRight, 2, VetoReason::Creates),
+                (Action::Faster, 1, VetoReason::Worsens)
+            ]
+        );
+        let bounded = shield::<Road, 8>(
+            &world,
+            &mut world.clone(),
+            &config,
+            VetoRule::NoWorseThanSlower,
+        );
+        assert_eq!(
+            vetoed(&bounded.unwrap()).as_slice(),
+            [(Action::Faster, 1, VetoReason::Worsens)]
+        );
+    }
+
+    #[test]
+    fn where_slower_brakes_out_of_every_danger_both_rules_agree() {
+        // A car 40 m ahead at the ego's speed: FASTER creates a danger,
+        // SLOWER leaves none, so nothing is milder than braking.
+        let world = road(3, (0.0, 1, 20.0), &[(7, 45.0, 1, 20.0)]);
+        let config = RssConfig::default();
+        let [literal, bounded] = [VetoRule::Literal, VetoRule::NoWorseThanSlower]
+            .map(|rule| shield::<Road, 8>(&world, &mut world.clone(), &config, rule).unwrap());
+        assert_eq!(literal, bounded);
+        assert_eq!(
+            vetoed(&bounded).as_slice(),
+            [(Action::Faster, 7, VetoReason::Creates)]
+        );
     }
 
     #[test]
@@ -436,7 +545,12 @@ mod tests {
         assert_eq!(faster.map(|v| v.vehicle), Some(9));
         // Both are dangerous already: a shield that keeps one margin refuses.
         assert_eq!(
-            shield::<Road, 1>(&world, &mut world.clone(), &RssConfig::default()),
+            shield::<Road, 1>(
+                &world,
+                &mut world.clone(),
+                &RssConfig::default(),
+                VetoRule::Literal
+            ),
             Err(ShieldError::TooManyDangers)
         );
     }

@@ -85,7 +85,7 @@ typedef struct ctrail_config { /* 96 bytes */
     uint8_t prior;        /* the prior, SPEC §7: 0 the mean of alpha, 1 one Dirichlet draw */
     uint8_t ablation;     /* CTRAIL_WITHOUT_* bits */
     uint8_t score;        /* PUCT's score, SPEC §8: 0 the trust blend, 1 the paper's */
-    uint8_t shield;       /* the RSS safety shield, SPEC §11: 1 on (ctrail), 0 off (paper) */
+    uint8_t shield;       /* the RSS safety shield, SPEC §11: 1 on (ctrail; the core's default veto rule), 0 off (paper) */
     uint8_t rollout_frames; /* the search's random rollouts: 0 exact, n a step in n frames instead
                              * of 15 (15 or more is exact); the tree's own steps stay exact (0) */
     uint8_t reserved[2];  /* 0 */

@@ -143,7 +143,7 @@ pub struct CtrailConfig {
     pub score: u8,
     /// The RSS shield at the root of every search (SPEC §11): 1 on (the
     /// ctrail profile's default), 0 off (paper's). Its distances keep
-    /// SPEC's defaults.
+    /// SPEC's defaults, its veto rule the core's (`VetoRule::NoWorseThanSlower`).
     pub shield: u8,
     /// Frames per step of the search's random rollouts (issue 14's coarse
     /// rollout, `SearchConfig::rollout`): 0 exact (the default), `n` a
