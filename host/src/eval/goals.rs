@@ -410,6 +410,37 @@ pub fn markdown(eval: &Evaluation) -> String {
             returns.join(" | ")
         );
     }
+    md.push_str("\nThe RSS shield (issue 12), C-TRAIL under the same advice: crashes and those the ego caused (at fault), vetoes per episode, and progress (m, mean over seeds):\n\n| K | crashes, shield on | at fault | shield off | at fault | vetoes per episode | progress on | progress off |\n|---|---|---|---|---|---|---|---|\n");
+    for k in GOAL_BUDGETS {
+        let on = at.find(Method::CTrail, k, human, Some(true));
+        let off = at.find(Method::CTrail, k, human, Some(false));
+        let (Some(on), Some(off)) = (on, off) else {
+            continue;
+        };
+        let fault = |f: &Figures<'_>| {
+            f.summary
+                .at_fault_crashes
+                .map_or("–".to_owned(), |n| n.to_string())
+        };
+        let progress = |f: &Figures<'_>| {
+            f.summary
+                .progress
+                .map_or("–".to_owned(), |e| format!("{:.0}", e.mean))
+        };
+        let per_episode = on.summary.vetoes.map_or("–".to_owned(), |n| {
+            format!("{:.1}", n as f64 / on.summary.episodes.max(1) as f64)
+        });
+        let _ = writeln!(
+            md,
+            "| {k} | {} | {} | {} | {} | {per_episode} | {} | {} |",
+            on.crashes(),
+            fault(&on),
+            off.crashes(),
+            fault(&off),
+            progress(&on),
+            progress(&off)
+        );
+    }
     md
 }
 

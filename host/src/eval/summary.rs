@@ -202,6 +202,13 @@ pub struct CellSummary {
     pub spread: Option<Estimate>,
     /// `C_t` per step (0-based) over seeds.
     pub trust: Vec<Option<Estimate>>,
+    /// Crashes the ego caused (issue 12's at-fault measure), over every
+    /// episode; `None` where no episode measured it.
+    #[serde(default)]
+    pub at_fault_crashes: Option<u64>,
+    /// Shield vetoes over every episode; `None` with the shield off.
+    #[serde(default)]
+    pub vetoes: Option<u64>,
 }
 
 impl CellSummary {
@@ -239,6 +246,11 @@ impl CellSummary {
             trust: (0..longest)
                 .map(|k| Estimate::of(seeds.iter().filter_map(|s| s.trust_at(k))))
                 .collect(),
+            at_fault_crashes: seeds
+                .iter()
+                .filter_map(|s| s.at_fault_crashes())
+                .reduce(|a, b| a + b),
+            vetoes: seeds.iter().filter_map(|s| s.vetoes()).reduce(|a, b| a + b),
         }
     }
 }
