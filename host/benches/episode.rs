@@ -2,8 +2,8 @@
 //! asked for by the behaviour matrix's runs): highway-v0 episodes of up to
 //! 40 policy steps (SPEC §9.1) at the ctrail profile's defaults (K = 50,
 //! depth 10), the synthetic LLM's truthful human-like advisor answering,
-//! run in-process exactly as `host/examples/behaviour_matrix.rs` runs them
-//! (`behaviour::run_synthetic`).
+//! run in-process as `ctrail run` runs them (`episode::run_episode`, the
+//! simulator's own state as world model).
 //!
 //! ```sh
 //! cargo bench -p ctrail-host --bench episode -- --seeds 1000..1008 --reps 5
@@ -27,9 +27,10 @@ use ctrail_core::config::Profile;
 use ctrail_core::mcts::Rollout;
 use ctrail_core::observation::Scenario;
 use ctrail_core::planner::Ablation;
-use ctrail_host::behaviour::{highway_episode, run_synthetic, truthful};
-use ctrail_host::episode::episode_steps;
-use ctrail_host::synthetic::Advisor;
+use ctrail_core::sim::setup::SceneConfig;
+use ctrail_host::behaviour::truthful;
+use ctrail_host::episode::{EpisodeConfig, episode_steps, run_episode};
+use ctrail_host::synthetic::{Advisor, SyntheticConfig, SyntheticLlm};
 use std::time::Instant;
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
@@ -127,11 +128,21 @@ fn main() -> Res<()> {
         let mut rep_episode = Vec::new();
         let mut rep_step = Vec::new();
         for seed in args.seeds.clone() {
-            let mut config = highway_episode(seed, Ablation::default());
-            config.steps = episode_steps(Scenario::Highway);
-            config.core = core;
+            let config = EpisodeConfig {
+                scenario: Scenario::Highway,
+                seed,
+                steps: episode_steps(Scenario::Highway),
+                ablation: Ablation::default(),
+                scene: SceneConfig::SEEN,
+                core,
+                ..EpisodeConfig::default()
+            };
+            let mut llm = SyntheticLlm::new(SyntheticConfig {
+                seed,
+                ..truthful(Advisor::Human)
+            });
             let start = Instant::now();
-            let log = run_synthetic(&config, truthful(Advisor::Human))?;
+            let log = run_episode(&config, &mut llm, |_| {})?;
             let ms = start.elapsed().as_secs_f64() * 1e3;
             let steps = log.steps.len().max(1);
             rep_episode.push(ms);
