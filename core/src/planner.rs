@@ -599,7 +599,7 @@ fn shield_root<M: PlanningModel, const N: usize>(
     if !config.enabled {
         return Ok(None);
     }
-    shield::shield::<M, N>(model, scratch, &config.rss, config.rule)
+    shield::shield::<M, N>(model, scratch, config)
         .map(Some)
         .map_err(PlanError::Shield)
 }

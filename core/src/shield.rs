@@ -51,6 +51,10 @@ pub struct ShieldConfig {
     pub rss: RssConfig,
     /// Which veto rule (the module's documentation says why two).
     pub rule: VetoRule,
+    /// Only vehicles whose heading is within this of the ego's (rad) are
+    /// judged: SPEC §11's distances are for traffic going the same way
+    /// (SPEC is silent on crossing traffic; π/4 by default).
+    pub same_direction: f32,
 }
 
 /// The veto rule of the shield.
@@ -78,6 +82,7 @@ impl ShieldConfig {
             enabled: profile == Profile::Ctrail,
             rss: RssConfig::default(),
             rule: VetoRule::default(),
+            same_direction: core::f32::consts::FRAC_PI_4,
         }
     }
 }
@@ -104,6 +109,8 @@ pub enum ShieldError {
     /// More vehicles are dangerous in the observed state than the shield
     /// keeps margins for (its `K`, the planner's neighbour capacity).
     TooManyDangers,
+    /// `same_direction` is negative or not finite.
+    BadDirection,
 }
 
 impl From<RssError> for ShieldError {
@@ -118,6 +125,9 @@ impl fmt::Display for ShieldError {
             ShieldError::Rss(e) => write!(f, "{e}"),
             ShieldError::TooManyDangers => {
                 f.write_str("more vehicles in RSS danger than the shield keeps")
+            }
+            ShieldError::BadDirection => {
+                f.write_str("same_direction must be a finite angle of at least 0")
             }
         }
     }
@@ -193,24 +203,29 @@ impl ShieldReport {
 type Danger = (VehicleId, Option<f32>);
 
 /// The shield's veto over the actions `root` offers (SPEC §11) under
-/// `rule`, forking `root` into `scratch` (overwritten) for each
-/// prediction. `K` bounds the vehicles already dangerous in the observed
-/// state.
+/// `config.rule`, forking `root` into `scratch` (overwritten) for each
+/// prediction and judging only the vehicles heading the ego's way
+/// ([`ShieldConfig::same_direction`]). `K` bounds the vehicles already
+/// dangerous in the observed state.
 pub fn shield<M: WorldModel + RssView, const K: usize>(
     root: &M,
     scratch: &mut M,
-    config: &RssConfig,
-    rule: VetoRule,
+    config: &ShieldConfig,
 ) -> Result<ShieldReport, ShieldError> {
-    config.validate()?;
-    let mut dangers = observed_dangers::<M, K>(root, config)?;
+    let (rss, within) = (&config.rss, config.same_direction);
+    rss.validate()?;
+    if !(within.is_finite() && within >= 0.0) {
+        return Err(ShieldError::BadDirection);
+    }
+    let mut dangers = observed_dangers::<_, K>(&SameDirection::of(root, within), rss)?;
     scratch.clone_from(root);
     scratch.step(Action::Slower);
+    let braked = SameDirection::of(&*scratch, within);
     for (id, margin) in &mut dangers {
-        *margin = pair_of(scratch, *id, config)?.map(|c| c.lon_margin());
+        *margin = pair_of(&braked, *id, rss)?.map(|c| c.lon_margin());
     }
-    let braking = worst_danger(scratch, Action::Slower, &dangers, config)?;
-    let braking_margin = worst_margin(scratch, config)?;
+    let braking = worst_danger(&braked, Action::Slower, &dangers, rss)?;
+    let braking_margin = worst_margin(&braked, rss)?;
     let offered = root.actions().or_all();
     let mut vetoes = heapless::Vec::new();
     for action in offered.iter() {
@@ -219,11 +234,12 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
         } else {
             scratch.clone_from(root);
             scratch.step(action);
-            let verdict = worst_danger(scratch, action, &dangers, config)?;
-            match rule {
+            let predicted = SameDirection::of(&*scratch, within);
+            let verdict = worst_danger(&predicted, action, &dangers, rss)?;
+            match config.rule {
                 VetoRule::Literal => verdict,
                 VetoRule::NoWorseThanSlower => match verdict {
-                    Some(v) => (worst_margin(scratch, config)? < braking_margin).then_some(v),
+                    Some(v) => (worst_margin(&predicted, rss)? < braking_margin).then_some(v),
                     None => None,
                 },
             }
@@ -240,6 +256,40 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
     }
     let all_vetoed = vetoes.len() == offered.len();
     Ok(ShieldReport { vetoes, all_vetoed })
+}
+
+/// A model's RSS view with only the vehicles whose heading is within
+/// `within` (rad) of the ego's: SPEC §11's distances are for vehicles
+/// driving the same way (one behind the other, or side by side), so a car
+/// crossing the ego's path on a roundabout's ring or at an intersection is
+/// outside them (its lateral "velocity" gave `d_lat` of 153 m on the
+/// roundabout, and every action was vetoed).
+struct SameDirection<'a, M> {
+    model: &'a M,
+    within: f32,
+}
+
+impl<'a, M: RssView> SameDirection<'a, M> {
+    fn of(model: &'a M, within: f32) -> Self {
+        SameDirection { model, within }
+    }
+}
+
+impl<M: RssView> RssView for SameDirection<'_, M> {
+    fn ego_rss(&self) -> RssState {
+        self.model.ego_rss()
+    }
+
+    fn for_each_other_rss<F: FnMut(VehicleId, RssState)>(&self, mut visit: F) {
+        let heading = self.model.ego_rss().heading;
+        self.model.for_each_other_rss(|id, state| {
+            // A non-finite heading passes, for the check to refuse it.
+            let apart = crate::math::wrap_to_pi(state.heading - heading).abs();
+            if apart.is_nan() || apart <= self.within {
+                visit(id, state);
+            }
+        });
+    }
 }
 
 /// The vehicles dangerous in `root`, each with no margin yet.
@@ -411,7 +461,17 @@ mod tests {
         world: &M,
         config: &RssConfig,
     ) -> Result<ShieldReport, ShieldError> {
-        shield::<M, 8>(world, &mut world.clone(), config, VetoRule::Literal)
+        shield::<M, 8>(world, &mut world.clone(), &with(config, VetoRule::Literal))
+    }
+
+    /// A shield configuration of `rss` and `rule`, every vehicle judged.
+    fn with(rss: &RssConfig, rule: VetoRule) -> ShieldConfig {
+        ShieldConfig {
+            rss: *rss,
+            rule,
+            same_direction: core::f32::consts::PI,
+            ..ShieldConfig::default()
+        }
     }
 
     fn road(lanes: i32, ego: (f32, i32, f32), others: &[(VehicleId, f32, i32, f32)]) -> Road {
@@ -441,7 +501,11 @@ mod tests {
         let mut world = road(2, (0.0, 0, 20.0), &[(1, 20.0, 0, 15.0), (2, 25.0, 1, 18.0)]);
         world.min_speed = 20.0;
         let config = RssConfig::default();
-        let literal = shield::<Road, 8>(&world, &mut world.clone(), &config, VetoRule::Literal);
+        let literal = shield::<Road, 8>(
+            &world,
+            &mut world.clone(),
+            &with(&config, VetoRule::Literal),
+        );
         assert_eq!(
             vetoed(&literal.unwrap()).as_slice(),
             [
@@ -452,8 +516,7 @@ mod tests {
         let bounded = shield::<Road, 8>(
             &world,
             &mut world.clone(),
-            &config,
-            VetoRule::NoWorseThanSlower,
+            &with(&config, VetoRule::NoWorseThanSlower),
         );
         assert_eq!(
             vetoed(&bounded.unwrap()).as_slice(),
@@ -467,8 +530,9 @@ mod tests {
         // SLOWER leaves none, so nothing is milder than braking.
         let world = road(3, (0.0, 1, 20.0), &[(7, 45.0, 1, 20.0)]);
         let config = RssConfig::default();
-        let [literal, bounded] = [VetoRule::Literal, VetoRule::NoWorseThanSlower]
-            .map(|rule| shield::<Road, 8>(&world, &mut world.clone(), &config, rule).unwrap());
+        let [literal, bounded] = [VetoRule::Literal, VetoRule::NoWorseThanSlower].map(|rule| {
+            shield::<Road, 8>(&world, &mut world.clone(), &with(&config, rule)).unwrap()
+        });
         assert_eq!(literal, bounded);
         assert_eq!(
             vetoed(&bounded).as_slice(),
@@ -548,8 +612,7 @@ mod tests {
             shield::<Road, 1>(
                 &world,
                 &mut world.clone(),
-                &RssConfig::default(),
-                VetoRule::Literal
+                &with(&RssConfig::default(), VetoRule::Literal)
             ),
             Err(ShieldError::TooManyDangers)
         );
@@ -597,5 +660,52 @@ mod tests {
         );
         nan.others.clear();
         assert!(judge(&nan, &RssConfig::default()).is_ok());
+    }
+
+    #[test]
+    fn a_car_crossing_the_egos_heading_is_outside_the_same_direction_model() {
+        /// [`Road`] whose other cars all head across the ego's lane (π/2).
+        #[derive(Clone, Debug)]
+        struct Crossing(Road);
+        impl WorldModel for Crossing {
+            fn step(&mut self, action: Action) -> Transition {
+                self.0.step(action)
+            }
+            fn ego_pose(&self) -> Pose {
+                self.0.ego_pose()
+            }
+        }
+        impl RssView for Crossing {
+            fn ego_rss(&self) -> RssState {
+                self.0.ego_rss()
+            }
+            fn for_each_other_rss<F: FnMut(VehicleId, RssState)>(&self, mut visit: F) {
+                self.0.for_each_other_rss(|id, s| {
+                    visit(
+                        id,
+                        RssState {
+                            heading: core::f32::consts::FRAC_PI_2,
+                            ..s
+                        },
+                    );
+                });
+            }
+        }
+        // 10 m ahead, across the lane: judged, it vetoes; by default
+        // (within π/4 of the ego's heading) it is not judged.
+        let world = Crossing(road(3, (0.0, 1, 20.0), &[(5, 10.0, 1, 10.0)]));
+        let judged = judge(&world, &RssConfig::default()).unwrap();
+        assert!(!judged.vetoes.is_empty());
+        let by_default =
+            shield::<Crossing, 8>(&world, &mut world.clone(), &ShieldConfig::default());
+        assert_eq!(by_default.unwrap().vetoes.len(), 0);
+        let bad = ShieldConfig {
+            same_direction: -1.0,
+            ..ShieldConfig::default()
+        };
+        assert_eq!(
+            shield::<Crossing, 8>(&world, &mut world.clone(), &bad),
+            Err(ShieldError::BadDirection)
+        );
     }
 }
