@@ -942,7 +942,10 @@ mod tests {
         observation.neighbours.clear();
         observation.neighbours.push(v(992, 40.0, 15.0)).unwrap();
         observation.neighbours.push(v(712, -30.0, 20.0)).unwrap();
-        let mut planner = Toy::new(Config::default(), Ablation::default(), 3);
+        // SPEC §11's literal rule: every action vetoed, the plan SLOWER.
+        let mut literal = Config::default();
+        literal.shield.rule = crate::shield::VetoRule::Literal;
+        let mut planner = Toy::new(literal, Ablation::default(), 3);
         planner
             .recall(&observation, &replies("Action: Faster", 5))
             .unwrap();
@@ -951,6 +954,17 @@ mod tests {
         let shield = plan.shield.unwrap();
         assert!(shield.all_vetoed && shield.vetoes.len() == 5);
         assert_eq!(plan.root[Action::Slower.index()].visits, 50);
+        // The default rule keeps open what leaves the ego's worst margin
+        // no smaller than SLOWER's (the danger behind counts too), and
+        // the plan is one of those.
+        let mut planner = Toy::new(Config::default(), Ablation::default(), 3);
+        planner
+            .recall(&observation, &replies("Action: Faster", 5))
+            .unwrap();
+        let plan = planner.plan(false).unwrap();
+        let shield = plan.shield.unwrap();
+        assert!(!shield.all_vetoed && shield.vetoes.len() < 5);
+        assert!(!shield.vetoed(plan.action));
     }
 
     #[test]

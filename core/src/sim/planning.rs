@@ -478,7 +478,7 @@ mod tests {
         // README, "The core in numbers": update it when this changes.
         let size = core::mem::size_of::<crate::planner::Planner<World>>();
         // Two worlds (the model and the search's scratch) since issue 14.
-        assert_eq!(size, 43_784, "Planner<World> is {size} bytes");
+        assert_eq!(size, 43_792, "Planner<World> is {size} bytes");
     }
     #[test]
     fn a_world_survives_the_round_trip_through_an_observation() {
