@@ -31,7 +31,7 @@
 //! the tree is open loop and keeps no states (each simulation re-runs the
 //! model from the root), and the set of root actions must be fixed before
 //! its first selection. So the shield costs one fork and one policy step
-//! per offered action, measured in `docs/behaviour.md`'s shield section.
+//! per offered action, measured in the README's shield section.
 
 use crate::config::Profile;
 use crate::mcts::WorldModel;
