@@ -224,8 +224,7 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
     for (id, margin) in &mut dangers {
         *margin = pair_of(&braked, *id, rss)?.map(|c| c.lon_margin());
     }
-    let braking = worst_danger(&braked, Action::Slower, &dangers, rss)?;
-    let braking_margin = worst_margin(&braked, rss)?;
+    let (braking, braking_margin) = worst_danger(&braked, Action::Slower, &dangers, rss)?;
     let offered = root.actions().or_all();
     let mut vetoes = heapless::Vec::new();
     for action in offered.iter() {
@@ -235,13 +234,10 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
             scratch.clone_from(root);
             scratch.step(action);
             let predicted = SameDirection::of(&*scratch, within);
-            let verdict = worst_danger(&predicted, action, &dangers, rss)?;
+            let (verdict, margin) = worst_danger(&predicted, action, &dangers, rss)?;
             match config.rule {
                 VetoRule::Literal => verdict,
-                VetoRule::NoWorseThanSlower => match verdict {
-                    Some(v) => (worst_margin(&predicted, rss)? < braking_margin).then_some(v),
-                    None => None,
-                },
+                VetoRule::NoWorseThanSlower => verdict.filter(|_| margin < braking_margin),
             }
         };
         if let Some((vehicle, reason, check)) = verdict {
@@ -316,15 +312,19 @@ fn observed_dangers<M: RssView, const K: usize>(
 }
 
 /// Of the vehicles that make `action` vetoed in `predicted`, the one with
-/// the smallest longitudinal margin (the first such on ties).
+/// the smallest longitudinal margin (the first such on ties); and the
+/// smallest margin of every vehicle dangerous there (infinite when none
+/// is), which [`VetoRule::NoWorseThanSlower`] compares with `SLOWER`'s.
+/// One pass over the vehicles serves both.
 fn worst_danger<M: RssView>(
     predicted: &M,
     action: Action,
     dangers: &[Danger],
     config: &RssConfig,
-) -> Result<Option<(VehicleId, VetoReason, RssCheck)>, ShieldError> {
+) -> Result<(Option<(VehicleId, VetoReason, RssCheck)>, f32), ShieldError> {
     let ego = predicted.ego_rss();
     let mut worst: Option<(VehicleId, VetoReason, RssCheck)> = None;
+    let mut margin = f32::INFINITY;
     let mut failure = None;
     predicted.for_each_other_rss(|id, state| {
         let after = match rss::check(&ego, &state, config) {
@@ -335,6 +335,7 @@ fn worst_danger<M: RssView>(
                 return;
             }
         };
+        margin = crate::math::min(margin, after.lon_margin());
         let reason = match dangers.iter().find(|(d, _)| *d == id) {
             None => VetoReason::Creates,
             // SPEC §11: an existing danger may stay, no worse than braking.
@@ -351,24 +352,7 @@ fn worst_danger<M: RssView>(
     });
     match failure {
         Some(e) => Err(ShieldError::Rss(e)),
-        None => Ok(worst),
-    }
-}
-
-/// The smallest longitudinal margin `gap_lon - d_lon` of the vehicles
-/// dangerous in `predicted` (infinite when none is).
-fn worst_margin<M: RssView>(predicted: &M, config: &RssConfig) -> Result<f32, ShieldError> {
-    let ego = predicted.ego_rss();
-    let mut worst = f32::INFINITY;
-    let mut failure = None;
-    predicted.for_each_other_rss(|_, state| match rss::check(&ego, &state, config) {
-        Ok(c) if c.dangerous() => worst = crate::math::min(worst, c.lon_margin()),
-        Ok(_) => {}
-        Err(e) => failure = failure.or(Some(e)),
-    });
-    match failure {
-        Some(e) => Err(ShieldError::Rss(e)),
-        None => Ok(worst),
+        None => Ok((worst, margin)),
     }
 }
 
