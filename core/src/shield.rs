@@ -144,6 +144,26 @@ pub enum VetoReason {
 }
 
 impl VetoReason {
+    /// Its code in the wire and C layouts (`PlanMsg`'s `VetoMsg`, the C
+    /// ABI's `ctrail_veto`): 0 creates, 1 worsens.
+    #[must_use]
+    pub const fn code(self) -> u8 {
+        match self {
+            VetoReason::Creates => 0,
+            VetoReason::Worsens => 1,
+        }
+    }
+
+    /// The reason of `code` ([`VetoReason::code`]), `None` for another.
+    #[must_use]
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(VetoReason::Creates),
+            1 => Some(VetoReason::Worsens),
+            _ => None,
+        }
+    }
+
     /// The name used in logs and JSON.
     #[must_use]
     pub const fn name(self) -> &'static str {
@@ -311,6 +331,9 @@ fn observed_dangers<M: RssView, const K: usize>(
     }
 }
 
+/// The vehicle that makes an action vetoed, why, and its pair's check.
+type Culprit = (VehicleId, VetoReason, RssCheck);
+
 /// Of the vehicles that make `action` vetoed in `predicted`, the one with
 /// the smallest longitudinal margin (the first such on ties); and the
 /// smallest margin of every vehicle dangerous there (infinite when none
@@ -321,9 +344,9 @@ fn worst_danger<M: RssView>(
     action: Action,
     dangers: &[Danger],
     config: &RssConfig,
-) -> Result<(Option<(VehicleId, VetoReason, RssCheck)>, f32), ShieldError> {
+) -> Result<(Option<Culprit>, f32), ShieldError> {
     let ego = predicted.ego_rss();
-    let mut worst: Option<(VehicleId, VetoReason, RssCheck)> = None;
+    let mut worst: Option<Culprit> = None;
     let mut margin = f32::INFINITY;
     let mut failure = None;
     predicted.for_each_other_rss(|id, state| {

@@ -37,7 +37,6 @@ use ctrail_core::observation::{
 use ctrail_core::parse::{ParseConfig, Reply, parse_reply};
 use ctrail_core::planner::{Ablation, Degradation, Plan, PlanError, Planner};
 use ctrail_core::policy::PriorRule;
-use ctrail_core::shield::VetoReason;
 use ctrail_core::sim::World;
 
 /// The planner behind the ABI: the core's capacities (32 neighbours, a
@@ -675,10 +674,7 @@ fn c_plan(plan: &Plan) -> CtrailPlan {
         for (slot, v) in out.vetoes.iter_mut().zip(&report.vetoes) {
             *slot = CtrailVeto {
                 action: v.action.index() as u8,
-                reason: match v.reason {
-                    VetoReason::Creates => 0,
-                    VetoReason::Worsens => 1,
-                },
+                reason: v.reason.code(),
                 reserved: [0; 2],
                 vehicle: v.vehicle,
                 gap_lon: v.check.gap_lon,

@@ -399,10 +399,7 @@ impl VetoMsg {
     pub fn new(veto: &Veto) -> Self {
         VetoMsg {
             action: action_code(veto.action),
-            reason: match veto.reason {
-                VetoReason::Creates => 0,
-                VetoReason::Worsens => 1,
-            },
+            reason: veto.reason.code(),
             reserved: [0; 2],
             vehicle: veto.vehicle,
             gap_lon: veto.check.gap_lon,
@@ -420,11 +417,7 @@ impl VetoMsg {
         Ok(Veto {
             action: action_of(self.action)?,
             vehicle: self.vehicle,
-            reason: match self.reason {
-                0 => VetoReason::Creates,
-                1 => VetoReason::Worsens,
-                c => return Err(MsgError::VetoReason(c)),
-            },
+            reason: VetoReason::from_code(self.reason).ok_or(MsgError::VetoReason(self.reason))?,
             check: RssCheck {
                 d_lon: self.d_lon,
                 d_lat: self.d_lat,
