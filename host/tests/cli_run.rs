@@ -397,7 +397,18 @@ fn replay_with_no_flags_scores_the_sample_recording_and_writes_tables_and_figure
             assert!(step["logged"].is_array() && step["ego"].is_array());
         }
         let ego = seg["config"]["ego"].as_u64().unwrap();
-        assert_svg(&out_dir.join(format!("segment-{ego}.svg")), "<polyline");
+        let figure = out_dir.join(format!("segment-{ego}.svg"));
+        assert_svg(&figure, "<polyline");
+        // The shield's marks at the steps it vetoed at.
+        let vetoed: Vec<usize> = steps
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !s["plan"]["shield"]["vetoes"].as_array().unwrap().is_empty())
+            .map(|(k, _)| k)
+            .collect();
+        let svg = std::fs::read_to_string(&figure).unwrap();
+        let marked: Vec<usize> = veto_marks(&svg).iter().map(|m| m.0).collect();
+        assert_eq!(marked, vetoed, "segment {ego}");
     }
     let md = std::fs::read_to_string(out_dir.join("summary.md")).unwrap();
     assert_eq!(
@@ -686,5 +697,88 @@ fn at_the_intersection_the_planner_neither_offers_nor_plans_a_lane_change() {
             assert_eq!(root[0]["visits"], 0);
             assert_eq!(root[2]["visits"], 0);
         }
+    }
+}
+
+/// The value of attribute `name` of an SVG element's line.
+fn attr<'a>(element: &'a str, name: &str) -> Option<&'a str> {
+    let start = element.find(&format!(" {name}=\""))? + name.len() + 3;
+    let len = element.get(start..)?.find('"')?;
+    element.get(start..start + len)
+}
+
+fn px(element: &str, name: &str) -> f64 {
+    attr(element, name).unwrap().parse().unwrap()
+}
+
+/// The shield's marks of a trajectory figure: step, centre, whether it is
+/// the square of a step with every action vetoed.
+fn veto_marks(svg: &str) -> Vec<(usize, (f64, f64), bool)> {
+    svg.lines()
+        .filter(|l| attr(l, "class") == Some("veto"))
+        .map(|l| {
+            let step = attr(l, "data-step").unwrap().parse().unwrap();
+            if l.starts_with("<rect") {
+                let centre = (
+                    px(l, "x") + px(l, "width") / 2.0,
+                    px(l, "y") + px(l, "height") / 2.0,
+                );
+                (step, centre, true)
+            } else {
+                (step, (px(l, "cx"), px(l, "cy")), false)
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn the_trajectory_figure_marks_the_shields_vetoes_where_the_ego_planned_them() {
+    let tmp = TempDir::new("veto-marks");
+    let figure = |flags: &[&str], name: &str| {
+        let dir = tmp.0.join(name);
+        let mut args = vec!["run", "--steps", "7", "--seed", "7"];
+        args.extend_from_slice(flags);
+        let out = ctrail_into(&args, &dir);
+        assert!(out.status.success(), "{:?}", text(&out));
+        let svg = std::fs::read_to_string(dir.join("trajectory.svg")).unwrap();
+        (run_json(&dir), svg)
+    };
+    let (log, svg) = figure(&[], "on");
+    // The steps whose plan had a veto, and which of them had every one.
+    let mut want = Vec::new();
+    for (k, step) in log["steps"].as_array().unwrap().iter().enumerate() {
+        let report = &step["plan"]["shield"];
+        if !report["vetoes"].as_array().unwrap().is_empty() {
+            want.push((k, report["all_vetoed"].as_bool().unwrap()));
+        }
+    }
+    assert!(!want.is_empty(), "seed 7 plans with vetoes: {log}");
+    let marks = veto_marks(&svg);
+    let got: Vec<(usize, bool)> = marks.iter().map(|m| (m.0, m.2)).collect();
+    assert_eq!(got, want);
+    // Each mark sits on the ego's dot of the step it planned (the start,
+    // then after each step).
+    let dots: Vec<(f64, f64)> = svg
+        .lines()
+        .filter(|l| l.starts_with("<circle") && attr(l, "r") == Some("2.50"))
+        .map(|l| (px(l, "cx"), px(l, "cy")))
+        .collect();
+    for (step, (u, v), _) in &marks {
+        let (a, b) = dots[*step];
+        assert!((u - a).abs() < 0.02 && (v - b).abs() < 0.02, "step {step}");
+    }
+    assert!(svg.contains("RSS shield veto at the step"));
+    assert!(svg.contains(r#"class="veto-label""#));
+    let every = want.iter().any(|w| w.1);
+    assert_eq!(svg.contains("every action vetoed (plan SLOWER)"), every);
+
+    for (flags, name) in [
+        (&["--shield", "off"][..], "off"),
+        (&["--profile", "paper"][..], "paper"),
+    ] {
+        let (_, svg) = figure(flags, name);
+        assert!(veto_marks(&svg).is_empty(), "{name}");
+        assert!(!svg.contains("RSS shield veto"), "{name}");
+        assert!(!svg.contains("veto-label"), "{name}");
     }
 }

@@ -8,6 +8,7 @@
 //! when a true-scale view would be a sliver, `y` is stretched; the factor
 //! is printed on the figure and the axes stay in metres.
 
+use super::shield_marks;
 use crate::svg::{Frame, Svg, Swatch, legend};
 use ctrail_core::Action;
 use ctrail_core::planner::TrustReport;
@@ -489,7 +490,8 @@ fn stretch_note(frame: &Frame) -> String {
 
 /// `trajectory.svg` of a run: the road, every vehicle's path, the vehicles
 /// at start (outline) and end (filled), the ego's path with a dot per step,
-/// and the reference driver's ego path dashed.
+/// the reference driver's ego path dashed, and the shield's vetoes
+/// ([`shield_marks`]) where the ego planned those steps.
 #[must_use]
 pub fn trajectory(log: &EpisodeLog, road: &RoadNetwork, snapshots: &[Snapshot]) -> String {
     let ego_path: Vec<(f64, f64)> = std::iter::once((log.initial.ego.x, log.initial.ego.y))
@@ -591,6 +593,16 @@ pub fn trajectory(log: &EpisodeLog, road: &RoadNetwork, snapshots: &[Snapshot]) 
     for p in &ego_path {
         svg.circle(frame.px(p.0, p.1), 2.5, &format!(r#"fill="{EGO_EDGE}""#));
     }
+    let vetoes = shield_marks::marks(
+        &ego_path,
+        log.steps.iter().map(|s| s.cycle.plan.shield.as_ref()),
+    );
+    shield_marks::draw(&mut svg, &frame, &vetoes, |step, id| {
+        snapshots
+            .get(step)
+            .and_then(|s| s.bodies.iter().find(|b| b.id == id))
+            .map(|b| (b.x, b.y))
+    });
     let ego_at = |s: Option<&Snapshot>| s.and_then(|s| s.ego().copied());
     if let Some(b) = ego_at(snapshots.first()) {
         draw_body(&mut svg, &frame, &b, false);
@@ -647,6 +659,7 @@ pub fn trajectory(log: &EpisodeLog, road: &RoadNetwork, snapshots: &[Snapshot]) 
         ),
     ];
     entries.extend(aggressive_entry(snapshots.iter()));
+    entries.extend(shield_marks::legend_entries(&vetoes));
     if snapshots.iter().any(|s| s.bodies.iter().any(|b| b.crashed)) {
         entries.push((
             Swatch::Line(r##"stroke="#ff9f1c" stroke-width="3""##.to_owned()),
@@ -989,8 +1002,9 @@ pub fn scene(
 /// the logged paths of the vehicles the ego met (grey), the ego's logged
 /// path (dashed) and the path C-TRAIL drove, each with a dot per step;
 /// a thin line joins where the two were at the same time (its length is
-/// that step's displacement), every other step is numbered, and a cross
-/// marks a collision. Dataset metres.
+/// that step's displacement), every other step is numbered, a cross
+/// marks a collision, and the shield's vetoes are marked where C-TRAIL
+/// planned those steps ([`shield_marks`]). Dataset metres.
 #[must_use]
 pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
     let Some(track) = recording.track(log.config.ego) else {
@@ -1123,6 +1137,15 @@ pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
             r##"fill="#333333""##,
         );
     }
+    let vetoes = shield_marks::marks(
+        &driven,
+        log.steps.iter().map(|s| s.cycle.plan.shield.as_ref()),
+    );
+    shield_marks::draw(&mut svg, &frame, &vetoes, |step, id| {
+        let frame = log.steps.get(step)?.frame;
+        let s = recording.track(id)?.at(frame)?;
+        Some((f64::from(s.x), f64::from(s.y)))
+    });
     for (s, p) in log.steps.iter().zip(driven_px.iter().skip(1)) {
         if s.crashed {
             let (u, v) = *p;
@@ -1133,7 +1156,7 @@ pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
     }
     svg.end_group();
     frame.axes(&mut svg, "x (m)", "y (m)");
-    let entries = vec![
+    let mut entries = vec![
         (
             Swatch::Line(format!(r#"stroke="{EGO}" stroke-width="2.5""#)),
             "driven by C-TRAIL (a dot per step, × a collision)".to_owned(),
@@ -1157,5 +1180,6 @@ pub fn replay(log: &ReplayLog, recording: &Recording) -> String {
             "lane markings".to_owned(),
         ),
     ];
+    entries.extend(shield_marks::legend_entries(&vetoes));
     finish_with_legend(svg, &frame, width, &entries)
 }

@@ -15,6 +15,7 @@ pub mod figures;
 pub mod replay;
 pub mod run;
 pub mod serve;
+pub mod shield_marks;
 pub mod sim;
 
 use clap::ValueEnum;
