@@ -782,3 +782,101 @@ fn the_trajectory_figure_marks_the_shields_vetoes_where_the_ego_planned_them() {
         assert!(!svg.contains("veto-label"), "{name}");
     }
 }
+
+#[test]
+fn eval_draws_the_shield_on_beside_off_only_for_a_grid_with_such_a_pair() {
+    let tmp = TempDir::new("eval-shield");
+    let out_dir = tmp.0.join("out");
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--scenarios",
+            "highway",
+            "--methods",
+            "ctrail,ucb1",
+            "--budgets",
+            "10",
+            "--seeds",
+            "2",
+            "--episodes",
+            "2",
+            "--steps",
+            "4",
+            "--no-highd",
+            "--jobs",
+            "2",
+        ];
+        args.extend_from_slice(extra);
+        let out = ctrail_into(&args, &out_dir);
+        let (stdout, stderr) = text(&out);
+        assert!(out.status.success(), "{stdout}\n{stderr}");
+        stdout
+    };
+    let stdout = eval(&["--shield", "both"]);
+    assert!(stdout.contains("eval-shield.svg"), "{stdout}");
+    let svg = std::fs::read_to_string(out_dir.join("eval-shield.svg")).unwrap();
+    assert_svg(&out_dir.join("eval-shield.svg"), "<rect");
+    let json: Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("eval.json")).unwrap()).unwrap();
+    let cells = json["cells"].as_array().unwrap();
+    // Two methods × shield on and off: two pairs, on then off.
+    assert_eq!(cells.len(), 4);
+    let values: Vec<(usize, String, String)> = svg
+        .lines()
+        .filter(|l| attr(l, "class") == Some("shield-value"))
+        .map(|l| {
+            let pair = attr(l, "data-pair").unwrap().parse().unwrap();
+            let shield = attr(l, "data-shield").unwrap().to_owned();
+            let value = l.rsplit_once("\">").unwrap().1.trim_end_matches("</text>");
+            (pair, shield, value.to_owned())
+        })
+        .collect();
+    // Three panels, two pairs, on and off.
+    assert_eq!(values.len(), 3 * 2 * 2, "{values:?}");
+    for (k, pair) in cells.chunks(2).enumerate() {
+        let (on, off) = (&pair[0], &pair[1]);
+        assert_eq!(on["cell"]["shield"], true);
+        assert_eq!(off["cell"]["shield"], false);
+        assert_eq!(on["cell"]["method"], off["cell"]["method"]);
+        let of = |shield: &str| -> Vec<&str> {
+            values
+                .iter()
+                .filter(|v| v.0 == k && v.1 == shield)
+                .map(|v| v.2.as_str())
+                .collect()
+        };
+        let per_episode = |c: &Value, key: &str, digits: usize| {
+            let total = c[key].as_u64().unwrap() as f64;
+            format!(
+                "{:.digits$}",
+                total / c["episodes"].as_u64().unwrap() as f64
+            )
+        };
+        let crash = |c: &Value| format!("{:.0}", c["crash_rate"]["mean"].as_f64().unwrap() * 100.0);
+        // Every seed has as many episodes, so the mean over seeds of the
+        // per-episode figures is the cell's total over its episodes.
+        assert_eq!(
+            of("on"),
+            [
+                crash(on),
+                per_episode(on, "at_fault_crashes", 2),
+                per_episode(on, "vetoes", 1)
+            ]
+        );
+        assert_eq!(
+            of("off"),
+            [
+                crash(off),
+                per_episode(off, "at_fault_crashes", 2),
+                "–".to_owned()
+            ]
+        );
+        assert!(on["vetoes"].as_u64().unwrap() > 0, "{on}");
+    }
+
+    // The same folder, a grid without a pair: no figure, the old one gone.
+    let stdout = eval(&[]);
+    assert!(!stdout.contains("eval-shield.svg"), "{stdout}");
+    assert!(!out_dir.join("eval-shield.svg").exists());
+    assert!(out_dir.join("eval-budget.svg").exists());
+}

@@ -6,8 +6,10 @@
 //! paper's trust figure).
 
 use super::figures::{finish_with_legend, title};
-use crate::svg::{Frame, Svg, Swatch};
-use ctrail_host::eval::{Advice, Cell, CellSummary, Environment, Evaluation, Method};
+use crate::svg::{Frame, Svg, Swatch, nice_ticks};
+use ctrail_host::eval::{
+    Advice, Cell, CellSummary, Environment, Evaluation, Method, SeedResult, world_model_name,
+};
 use ctrail_host::metrics::Estimate;
 
 /// What a panel plots of a cell.
@@ -43,6 +45,25 @@ fn rows(frame: &Frame, e: Estimate, scale: f64, floor: f64, ceil: f64) -> (f64, 
         y(e.mean - e.half_width),
         y(e.mean + e.half_width),
     )
+}
+
+/// A bar of `e` (scaled) from 0 between data columns `x`, its whisker the
+/// interval; returns the bar's top centre, px.
+fn bar(
+    svg: &mut Svg,
+    frame: &Frame,
+    (x0, x1): (f64, f64),
+    e: Estimate,
+    scale: f64,
+    fill: &str,
+) -> (f64, f64) {
+    let (u0, _) = frame.px(x0, 0.0);
+    let (u1, base) = frame.px(x1, 0.0);
+    let (mean, lo, hi) = rows(frame, e, scale, 0.0, frame.y.1);
+    svg.rect(u0, mean, u1 - u0, base - mean, fill);
+    let u = (u0 + u1) / 2.0;
+    whisker(svg, u, lo, hi);
+    (u, mean.min(hi))
 }
 
 /// `eval.svg`: for each environment a bar per method, SR (open loop)
@@ -95,17 +116,8 @@ pub fn success_rates(eval: &Evaluation) -> String {
                     continue;
                 };
                 let x0 = e as f64 + 0.1 + k as f64 * slot;
-                let (u0, _) = frame.px(x0, 0.0);
-                let (u1, base) = frame.px(x0 + slot * 0.9, 0.0);
-                let (mean, lo, hi) = rows(&frame, sr, 100.0, 0.0, 100.0);
-                svg.rect(
-                    u0,
-                    mean,
-                    u1 - u0,
-                    base - mean,
-                    &format!(r#"fill="{}""#, colour(method)),
-                );
-                whisker(&mut svg, (u0 + u1) / 2.0, lo, hi);
+                let fill = format!(r#"fill="{}""#, colour(method));
+                bar(&mut svg, &frame, (x0, x0 + slot * 0.9), sr, 100.0, &fill);
             }
             let (u, _) = frame.px(e as f64 + 0.5, 0.0);
             svg.text(
@@ -378,4 +390,204 @@ pub fn trust(eval: &Evaluation) -> String {
         )))
         .collect();
     finish_with_legend(svg, &frame, width, &entries)
+}
+
+/// A cell with the shield on and the same cell with it off, both run.
+#[derive(Clone, Copy, Debug)]
+pub struct ShieldPair<'a> {
+    /// Shield on.
+    pub on: &'a CellSummary,
+    /// Shield off.
+    pub off: &'a CellSummary,
+}
+
+/// Every pair of cells of `eval` that differ only in the shield, in grid
+/// order.
+#[must_use]
+pub fn shield_pairs(eval: &Evaluation) -> Vec<ShieldPair<'_>> {
+    eval.cells
+        .iter()
+        .filter(|c| c.cell.shield == Some(true))
+        .filter_map(|on| {
+            let off = eval.summary(&Cell {
+                shield: Some(false),
+                ..on.cell
+            })?;
+            Some(ShieldPair { on, off })
+        })
+        .collect()
+}
+
+/// A pair's label, a line each: environment, method and budget, the
+/// advice and whatever else the grid varies.
+fn pair_label(eval: &Evaluation, c: &Cell) -> [String; 3] {
+    let g = &eval.grid;
+    let mut advice = match (c.advice, c.advisor) {
+        (Some(a), Some(k)) => format!("{} ({})", a.name(), k.name()),
+        (Some(a), None) => a.name().to_owned(),
+        _ => "no LLM".to_owned(),
+    };
+    if g.world_models.len() > 1
+        && let Some(w) = c.world_model
+    {
+        advice.push_str(&format!(", {}", world_model_name(w)));
+    }
+    if let Some(a) = c.aggressive {
+        advice.push_str(&format!(", {:.0} % aggr.", a * 100.0));
+    }
+    [
+        c.environment.name(),
+        match c.budget {
+            Some(k) => format!("{}, K = {k}", c.method.title()),
+            None => c.method.title().to_owned(),
+        },
+        advice,
+    ]
+}
+
+/// A panel of [`shield`]: its title, what it reads of a cell, the scale
+/// of the values and the decimals of their labels.
+type ShieldPanel = (
+    &'static str,
+    fn(&Evaluation, &CellSummary) -> Option<Estimate>,
+    f64,
+    usize,
+);
+
+/// The panels of [`shield`]: crash rate (the summaries' estimate), crashes
+/// the ego caused and vetoes per episode (each seed's, estimated over
+/// seeds as the summaries estimate theirs).
+const SHIELD_PANELS: [ShieldPanel; 3] = [
+    ("crash rate (%)", |_, c| c.crash_rate, 100.0, 0),
+    (
+        "at-fault crashes per episode",
+        |e, c| e.estimate(&c.cell, SeedResult::at_fault_per_episode),
+        1.0,
+        2,
+    ),
+    (
+        "vetoes per episode",
+        |e, c| e.estimate(&c.cell, SeedResult::vetoes_per_episode),
+        1.0,
+        1,
+    ),
+];
+
+/// The smallest round value (a tick [`nice_ticks`] would place) at or
+/// above `top`, for a panel's `y` range; 1 for nothing above 0.
+fn round_up(top: f64) -> f64 {
+    let ticks = nice_ticks(0.0, top, 4.0);
+    match ticks.as_slice() {
+        [a, b, ..] if top > 0.0 => (top / (b - a)).ceil() * (b - a),
+        _ => 1.0,
+    }
+}
+
+/// The shield's colours: on, off.
+const SHIELD_COLOURS: [&str; 2] = ["#1f77b4", "#aec7e8"];
+
+/// `eval-shield.svg`: for every pair of cells that differ only in the
+/// RSS shield ([`shield_pairs`]), shield on beside shield off: crash rate,
+/// at-fault crashes and vetoes per episode, each the mean over seeds with
+/// its 95 % interval and its value written above; `None` when the grid has
+/// no such pair.
+#[must_use]
+pub fn shield(eval: &Evaluation) -> Option<String> {
+    let pairs = shield_pairs(eval);
+    if pairs.is_empty() {
+        return None;
+    }
+    let g = &eval.grid;
+    let n = pairs.len() as f64;
+    let width = (170.0 + n * 150.0).max(1040.0);
+    let panel_height = 170.0;
+    let step = panel_height + 100.0;
+    let height = 62.0 + step * (SHIELD_PANELS.len() as f64 - 1.0) + panel_height + 90.0;
+    let mut svg = Svg::new(width, height);
+    title(
+        &mut svg,
+        (70.0, 24.0),
+        &format!("The RSS shield on and off, LLM {}", eval.backend),
+        &format!(
+            "{} seeds × {} episodes per cell; bars: mean over seeds, whiskers: 95 % interval",
+            g.seeds, g.episodes
+        ),
+    );
+    let mut last = None;
+    for (p, (label, get, scale, digits)) in SHIELD_PANELS.iter().enumerate() {
+        let values: Vec<[Option<Estimate>; 2]> = pairs
+            .iter()
+            .map(|pair| [get(eval, pair.on), get(eval, pair.off)])
+            .collect();
+        let top = values
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|e| (e.mean + e.half_width) * scale)
+            .fold(0.0, f64::max);
+        let top = round_up(top * 1.1);
+        // Rates never above 100 %.
+        let top = if *scale == 100.0 { top.min(100.0) } else { top };
+        let frame = Frame {
+            left: 70.0,
+            top: 62.0 + p as f64 * step,
+            width: width - 100.0,
+            height: panel_height,
+            x: (0.0, n),
+            y: (0.0, top),
+            y_down: false,
+            integer_x: true,
+        };
+        frame.grid(&mut svg);
+        for (k, (pair, pair_values)) in pairs.iter().zip(&values).enumerate() {
+            for (s, (value, fill)) in pair_values.iter().zip(SHIELD_COLOURS).enumerate() {
+                let x0 = k as f64 + 0.15 + s as f64 * 0.35;
+                let (at, text) = match value {
+                    Some(e) => {
+                        let attrs =
+                            format!(r##"fill="{fill}" stroke="#555555" stroke-width="0.5""##);
+                        let (u, v) = bar(&mut svg, &frame, (x0, x0 + 0.33), *e, *scale, &attrs);
+                        ((u, v - 4.0), format!("{:.digits$}", e.mean * scale))
+                    }
+                    None => {
+                        let (u, v) = frame.px(x0 + 0.165, 0.0);
+                        ((u, v - 4.0), "–".to_owned())
+                    }
+                };
+                svg.text(
+                    at,
+                    10.0,
+                    "middle",
+                    &text,
+                    &format!(
+                        r##"fill="#222222" class="shield-value" data-pair="{k}" data-shield="{}""##,
+                        if s == 0 { "on" } else { "off" }
+                    ),
+                );
+            }
+            let (u, _) = frame.px(k as f64 + 0.5, 0.0);
+            for (line, t) in pair_label(eval, &pair.on.cell).iter().enumerate() {
+                svg.text(
+                    (u, frame.top + frame.height + 16.0 + line as f64 * 13.0),
+                    10.5,
+                    "middle",
+                    t,
+                    r##"fill="#333333""##,
+                );
+            }
+        }
+        frame.y_axis(&mut svg, label);
+        last = Some(frame);
+    }
+    let entries: Vec<(Swatch, String)> = ["shield on", "shield off"]
+        .iter()
+        .zip(SHIELD_COLOURS)
+        .map(|(name, fill)| {
+            (
+                Swatch::Box(format!(r##"fill="{fill}" stroke="#555555""##)),
+                (*name).to_owned(),
+            )
+        })
+        .collect();
+    last.map(|frame| finish_with_legend(svg, &frame, width, &entries))
 }

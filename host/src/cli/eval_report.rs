@@ -283,8 +283,9 @@ fn seed_columns(s: &SeedResult) -> String {
     )
 }
 
-/// Writes `eval.md`, `eval.csv`, `eval.json` and the figures into `out`;
-/// returns the names written.
+/// Writes `eval.md`, `eval.csv`, `eval.json` and the figures into `out`
+/// ([`SHIELD_FIGURE`] only for a grid with a shield on/off pair); returns
+/// the names written.
 ///
 /// # Errors
 /// When a file cannot be written.
@@ -307,15 +308,37 @@ pub fn write_all(eval: &Evaluation, out: &Path) -> Result<Vec<&'static str>, Cli
     write("eval.svg", &eval_figures::success_rates(eval))?;
     write("eval-budget.svg", &eval_figures::budgets(eval))?;
     write("eval-trust.svg", &eval_figures::trust(eval))?;
-    Ok(vec![
+    let mut written = vec![
         "eval.md",
         "eval.csv",
         "eval.json",
         "eval.svg",
         "eval-budget.svg",
         "eval-trust.svg",
-    ])
+    ];
+    match eval_figures::shield(eval) {
+        Some(figure) => {
+            write(SHIELD_FIGURE, &figure)?;
+            written.push(SHIELD_FIGURE);
+        }
+        // An earlier run's figure into this folder would belong to
+        // another grid.
+        None => {
+            let path = out.join(SHIELD_FIGURE);
+            match std::fs::remove_file(&path) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(io_error(&path, &e));
+                }
+                _ => {}
+            }
+        }
+    }
+    Ok(written)
 }
+
+/// The shield's on/off figure, written when the grid has a pair of cells
+/// that differ only in the shield ([`eval_figures::shield_pairs`]).
+pub const SHIELD_FIGURE: &str = "eval-shield.svg";
 
 /// `eval.json`.
 ///

@@ -162,6 +162,24 @@ impl SeedResult {
     pub fn vetoes(&self) -> Option<u64> {
         self.optional_sum(|e| e.vetoes)
     }
+
+    /// A count over all episodes, per episode.
+    fn per_episode(&self, total: Option<u64>) -> Option<f64> {
+        let n = self.episodes.len();
+        total.filter(|_| n > 0).map(|t| t as f64 / n as f64)
+    }
+
+    /// Crashes the ego caused, per episode.
+    #[must_use]
+    pub fn at_fault_per_episode(&self) -> Option<f64> {
+        self.per_episode(self.at_fault_crashes())
+    }
+
+    /// Shield vetoes per episode; `None` with the shield off.
+    #[must_use]
+    pub fn vetoes_per_episode(&self) -> Option<f64> {
+        self.per_episode(self.vetoes())
+    }
 }
 
 /// One cell's figures: each the mean over seeds with its 95 % interval.
@@ -304,6 +322,13 @@ impl Evaluation {
     pub fn seeds_of(&self, cell: &Cell) -> Vec<&SeedResult> {
         let cell = cell.normalised(&self.grid.profiles);
         self.seeds.iter().filter(|s| s.cell.same(&cell)).collect()
+    }
+
+    /// A per-seed figure of `cell` the summaries do not keep, as they keep
+    /// theirs: the mean over seeds with its 95 % interval.
+    #[must_use]
+    pub fn estimate(&self, cell: &Cell, f: fn(&SeedResult) -> Option<f64>) -> Option<Estimate> {
+        Estimate::of(self.seeds_of(cell).into_iter().filter_map(f))
     }
 }
 
