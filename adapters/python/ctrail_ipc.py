@@ -44,7 +44,7 @@ DEGRADATIONS = [None, "NoValidAnswer", "LowTrust", "DeadlineMissed"]
 # PlanMsg.shield: the RSS shield off, on, on with every action vetoed (SPEC §11).
 SHIELDS = ["off", "on", "all_vetoed"]
 # VetoMsg.reason; the core's serde form capitalises them ("Creates").
-VETO_REASONS = ["creates", "worsens"]
+VETO_REASONS = ["creates", "worsens", "collides"]
 STATUS_PLANNED, STATUS_RESENT, STATUS_REFUSED = 0, 1, 2
 STATUSES = ["planned", "resent", "refused"]
 REASONS = {

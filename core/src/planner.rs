@@ -692,6 +692,9 @@ mod tests {
                 visit(o.id, rss_of(o));
             }
         }
+        fn ego_collided_with(&self) -> Option<VehicleId> {
+            None
+        }
     }
 
     fn rss_of(v: &VehicleObservation) -> crate::rss::RssState {

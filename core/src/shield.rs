@@ -27,6 +27,14 @@
 //! way out either, the least dangerous of the actions stays open.
 //! [`VetoRule::Literal`] is SPEC's text.
 //!
+//! SPEC §11 judges the predicted state at the step's end. Vehicles that
+//! collide slide on, and can end the step past each other, where the
+//! pair's distances look safe (traced: the ego's lane change hit a car
+//! braking in the next lane, ended 5.7 m ahead of it, and was the one
+//! action the shield left). So a predicted collision of the ego vetoes
+//! the action ([`VetoReason::Collides`]) under either rule, and the
+//! vehicle it hit is judged whatever its heading.
+//!
 //! The search's own first expansions cannot serve as these predictions:
 //! the tree is open loop and keeps no states (each simulation re-runs the
 //! model from the root), and the set of root actions must be fixed before
@@ -99,6 +107,11 @@ pub trait RssView {
     fn ego_rss(&self) -> RssState;
     /// Calls `visit` with the id and state of every vehicle but the ego.
     fn for_each_other_rss<F: FnMut(VehicleId, RssState)>(&self, visit: F);
+    /// The vehicle the ego has collided with in this state, if it has.
+    /// A predicted collision is dangerous whatever the distances after
+    /// it: vehicles that hit slide on, and can end the step past each
+    /// other, outside RSS's distances.
+    fn ego_collided_with(&self) -> Option<VehicleId>;
 }
 
 /// Why the shield could not judge a root.
@@ -141,16 +154,22 @@ pub enum VetoReason {
     /// It was dangerous and the action leaves its `gap_lon - d_lon`
     /// smaller than `SLOWER` would.
     Worsens,
+    /// The ego collides with it within the action's step. The check is
+    /// of the state after the impact, whose gaps can look safe (the pair
+    /// slid past each other), so the collision itself is the danger;
+    /// vetoed under either [`VetoRule`].
+    Collides,
 }
 
 impl VetoReason {
     /// Its code in the wire and C layouts (`PlanMsg`'s `VetoMsg`, the C
-    /// ABI's `ctrail_veto`): 0 creates, 1 worsens.
+    /// ABI's `ctrail_veto`): 0 creates, 1 worsens, 2 collides.
     #[must_use]
     pub const fn code(self) -> u8 {
         match self {
             VetoReason::Creates => 0,
             VetoReason::Worsens => 1,
+            VetoReason::Collides => 2,
         }
     }
 
@@ -160,6 +179,7 @@ impl VetoReason {
         match code {
             0 => Some(VetoReason::Creates),
             1 => Some(VetoReason::Worsens),
+            2 => Some(VetoReason::Collides),
             _ => None,
         }
     }
@@ -170,6 +190,7 @@ impl VetoReason {
         match self {
             VetoReason::Creates => "creates",
             VetoReason::Worsens => "worsens",
+            VetoReason::Collides => "collides",
         }
     }
 }
@@ -242,7 +263,7 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
     scratch.step(Action::Slower);
     let braked = SameDirection::of(&*scratch, within);
     for (id, margin) in &mut dangers {
-        *margin = pair_of(&braked, *id, rss)?.map(|c| c.lon_margin());
+        *margin = pair_of(&braked, *id, rss)?.map(|c| margin_of(&braked, *id, &c));
     }
     let (braking, braking_margin) = worst_danger(&braked, Action::Slower, &dangers, rss)?;
     let offered = root.actions().or_all();
@@ -257,7 +278,9 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
             let (verdict, margin) = worst_danger(&predicted, action, &dangers, rss)?;
             match config.rule {
                 VetoRule::Literal => verdict,
-                VetoRule::NoWorseThanSlower => verdict.filter(|_| margin < braking_margin),
+                VetoRule::NoWorseThanSlower => verdict.filter(|(_, reason, _)| {
+                    *reason == VetoReason::Collides || margin < braking_margin
+                }),
             }
         };
         if let Some((vehicle, reason, check)) = verdict {
@@ -280,14 +303,21 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
 /// crossing the ego's path on a roundabout's ring or at an intersection is
 /// outside them (its lateral "velocity" gave `d_lat` of 153 m on the
 /// roundabout, and every action was vetoed).
+/// The vehicle the ego hit is judged whatever its heading.
 struct SameDirection<'a, M> {
     model: &'a M,
     within: f32,
+    collided: Option<VehicleId>,
 }
 
 impl<'a, M: RssView> SameDirection<'a, M> {
     fn of(model: &'a M, within: f32) -> Self {
-        SameDirection { model, within }
+        let collided = model.ego_collided_with();
+        SameDirection {
+            model,
+            within,
+            collided,
+        }
     }
 }
 
@@ -301,10 +331,14 @@ impl<M: RssView> RssView for SameDirection<'_, M> {
         self.model.for_each_other_rss(|id, state| {
             // A non-finite heading passes, for the check to refuse it.
             let apart = crate::math::wrap_to_pi(state.heading - heading).abs();
-            if apart.is_nan() || apart <= self.within {
+            if apart.is_nan() || apart <= self.within || self.collided == Some(id) {
                 visit(id, state);
             }
         });
+    }
+
+    fn ego_collided_with(&self) -> Option<VehicleId> {
+        self.collided
     }
 }
 
@@ -335,10 +369,11 @@ fn observed_dangers<M: RssView, const K: usize>(
 type Culprit = (VehicleId, VetoReason, RssCheck);
 
 /// Of the vehicles that make `action` vetoed in `predicted`, the one with
-/// the smallest longitudinal margin (the first such on ties); and the
-/// smallest margin of every vehicle dangerous there (infinite when none
-/// is), which [`VetoRule::NoWorseThanSlower`] compares with `SLOWER`'s.
-/// One pass over the vehicles serves both.
+/// the smallest longitudinal margin (the first such on ties; the vehicle
+/// the ego hit, if it hit one); and the smallest margin of every vehicle
+/// dangerous there (infinite when none is), which
+/// [`VetoRule::NoWorseThanSlower`] compares with `SLOWER`'s. One pass over
+/// the vehicles serves both.
 fn worst_danger<M: RssView>(
     predicted: &M,
     action: Action,
@@ -346,36 +381,47 @@ fn worst_danger<M: RssView>(
     config: &RssConfig,
 ) -> Result<(Option<Culprit>, f32), ShieldError> {
     let ego = predicted.ego_rss();
-    let mut worst: Option<Culprit> = None;
+    let collided = predicted.ego_collided_with();
+    let mut worst: Option<(Culprit, f32)> = None;
     let mut margin = f32::INFINITY;
     let mut failure = None;
     predicted.for_each_other_rss(|id, state| {
         let after = match rss::check(&ego, &state, config) {
-            Ok(c) if c.dangerous() => c,
+            Ok(c) if c.dangerous() || collided == Some(id) => c,
             Ok(_) => return,
             Err(e) => {
                 failure = failure.or(Some(e));
                 return;
             }
         };
-        margin = crate::math::min(margin, after.lon_margin());
+        let this = margin_of(predicted, id, &after);
+        margin = crate::math::min(margin, this);
         let reason = match dangers.iter().find(|(d, _)| *d == id) {
+            _ if collided == Some(id) => VetoReason::Collides,
             None => VetoReason::Creates,
             // SPEC §11: an existing danger may stay, no worse than braking.
-            Some((_, Some(braking)))
-                if action != Action::Slower && after.lon_margin() < *braking =>
-            {
+            Some((_, Some(braking))) if action != Action::Slower && this < *braking => {
                 VetoReason::Worsens
             }
             Some(_) => return,
         };
-        if worst.is_none_or(|(_, _, w)| after.lon_margin() < w.lon_margin()) {
-            worst = Some((id, reason, after));
+        if worst.is_none_or(|(_, w)| this < w) {
+            worst = Some(((id, reason, after), this));
         }
     });
     match failure {
         Some(e) => Err(ShieldError::Rss(e)),
-        None => Ok((worst, margin)),
+        None => Ok((worst.map(|(culprit, _)| culprit), margin)),
+    }
+}
+
+/// The longitudinal margin `gap_lon - d_lon` of the ego's pair with `id`
+/// in `model` (its `check`); minus infinity when the ego hit it.
+fn margin_of<M: RssView>(model: &M, id: VehicleId, check: &RssCheck) -> f32 {
+    if model.ego_collided_with() == Some(id) {
+        f32::NEG_INFINITY
+    } else {
+        check.lon_margin()
     }
 }
 
@@ -405,13 +451,16 @@ mod tests {
     /// Cars on a straight road, one second a step: the ego's `FASTER` and
     /// `SLOWER` change its speed by 5 m/s (`SLOWER` not below
     /// `min_speed`), a lane change is instant and stays on the road; the
-    /// others keep lane and speed.
+    /// others keep lane and speed. The ego hits a car of its lane that it
+    /// was behind and ends the step beside or past (`hit`): the two then
+    /// drive on, as vehicles that collide slide on in the simulator.
     #[derive(Clone, Debug)]
     struct Road {
         lanes: i32,
         min_speed: f32,
         ego: (f32, i32, f32),
         others: heapless::Vec<(VehicleId, f32, i32, f32), 4>,
+        hit: Option<VehicleId>,
     }
 
     impl WorldModel for Road {
@@ -424,13 +473,20 @@ mod tests {
                 Action::Slower => *speed = (*speed - 5.0).max(self.min_speed),
                 _ => {}
             }
+            let (behind, lane) = (*x, *lane);
             *x += *speed;
-            for (_, x, _, speed) in &mut self.others {
+            let ahead = *x;
+            self.hit = None;
+            for (id, x, other_lane, speed) in &mut self.others {
+                let was_ahead = *x > behind;
                 *x += *speed;
+                if *other_lane == lane && was_ahead && ahead > *x - 5.0 {
+                    self.hit = self.hit.or(Some(*id));
+                }
             }
             Transition {
                 reward: 0.5,
-                terminal: false,
+                terminal: self.hit.is_some(),
             }
         }
 
@@ -461,6 +517,9 @@ mod tests {
                 visit(id, state(x, lane, speed));
             }
         }
+        fn ego_collided_with(&self) -> Option<VehicleId> {
+            self.hit
+        }
     }
 
     /// The shield over `world`, forking into a scratch copy.
@@ -487,6 +546,7 @@ mod tests {
             min_speed: 0.0,
             ego,
             others: others.iter().copied().collect(),
+            hit: None,
         }
     }
 
@@ -544,6 +604,54 @@ mod tests {
         assert_eq!(
             vetoed(&bounded).as_slice(),
             [(Action::Faster, 7, VetoReason::Creates)]
+        );
+    }
+
+    #[test]
+    fn a_collision_within_the_step_is_vetoed_though_the_pair_ends_it_apart() {
+        // Traced in a highway run (seed 27003, step 1): a car 3.5 m ahead
+        // in the right lane at 9 m/s, the ego at 25 m/s. LANE_RIGHT hits
+        // it, and the ego ends the step 12.5 m past it, where RSS's
+        // distances call the pair safe (the car behind is the slow one).
+        let world = road(3, (0.0, 1, 25.0), &[(1, 3.5, 2, 9.0)]);
+        let mut after = world.clone();
+        after.step(Action::LaneRight);
+        let (ego, car) = (after.ego_rss(), state(after.others[0].1, 2, 9.0));
+        let check = rss::check(&ego, &car, &RssConfig::default()).unwrap();
+        assert!(!check.dangerous(), "{check:?}");
+        for rule in [VetoRule::Literal, VetoRule::NoWorseThanSlower] {
+            let config = with(&RssConfig::default(), rule);
+            let report = shield::<Road, 8>(&world, &mut world.clone(), &config).unwrap();
+            assert_eq!(
+                vetoed(&report).as_slice(),
+                [(Action::LaneRight, 1, VetoReason::Collides)]
+            );
+            assert_eq!(report.vetoes[0].check, check);
+        }
+    }
+
+    #[test]
+    fn a_collision_is_vetoed_even_where_braking_collides_too() {
+        // SLOWER cannot brake (25 m/s is the lowest speed) and hits the car
+        // ahead, as IDLE and FASTER do; LANE_RIGHT hits the right lane's
+        // car. "No worse than SLOWER" would leave it open; a collision is
+        // vetoed anyway, so only LANE_LEFT, into the empty lane, is left.
+        let mut world = road(3, (0.0, 1, 25.0), &[(7, 12.0, 1, 15.0), (1, 3.5, 2, 9.0)]);
+        world.min_speed = 25.0;
+        let config = with(&RssConfig::default(), VetoRule::NoWorseThanSlower);
+        let report = shield::<Road, 8>(&world, &mut world.clone(), &config).unwrap();
+        assert_eq!(
+            vetoed(&report).as_slice(),
+            [
+                (Action::Idle, 7, VetoReason::Collides),
+                (Action::LaneRight, 1, VetoReason::Collides),
+                (Action::Faster, 7, VetoReason::Collides),
+                (Action::Slower, 7, VetoReason::Collides)
+            ]
+        );
+        assert_eq!(
+            report.allowed(world.actions()),
+            ActionSet::of(&[Action::LaneLeft])
         );
     }
 
@@ -647,6 +755,9 @@ mod tests {
             fn for_each_other_rss<F: FnMut(VehicleId, RssState)>(&self, visit: F) {
                 self.0.for_each_other_rss(visit);
             }
+            fn ego_collided_with(&self) -> Option<VehicleId> {
+                self.0.ego_collided_with()
+            }
         }
         let world = Longitudinal(road(3, (0.0, 1, 20.0), &[]));
         let report = judge(&world, &RssConfig::default()).unwrap();
@@ -697,15 +808,28 @@ mod tests {
                     );
                 });
             }
+            fn ego_collided_with(&self) -> Option<VehicleId> {
+                self.0.ego_collided_with()
+            }
         }
-        // 10 m ahead, across the lane: judged, it vetoes; by default
+        // 30 m ahead, across the lane: judged, it vetoes; by default
         // (within π/4 of the ego's heading) it is not judged.
-        let world = Crossing(road(3, (0.0, 1, 20.0), &[(5, 10.0, 1, 10.0)]));
+        let world = Crossing(road(3, (0.0, 1, 20.0), &[(5, 30.0, 1, 10.0)]));
         let judged = judge(&world, &RssConfig::default()).unwrap();
         assert!(!judged.vetoes.is_empty());
         let by_default =
             shield::<Crossing, 8>(&world, &mut world.clone(), &ShieldConfig::default());
         assert_eq!(by_default.unwrap().vetoes.len(), 0);
+        // A crossing car the ego hits is judged whatever its heading.
+        let hit = Crossing(road(3, (0.0, 1, 20.0), &[(5, 10.0, 1, 10.0)]));
+        let report = shield::<Crossing, 8>(&hit, &mut hit.clone(), &ShieldConfig::default());
+        assert_eq!(
+            vetoed(&report.unwrap()).as_slice(),
+            [
+                (Action::Idle, 5, VetoReason::Collides),
+                (Action::Faster, 5, VetoReason::Collides)
+            ]
+        );
         let bad = ShieldConfig {
             same_direction: -1.0,
             ..ShieldConfig::default()

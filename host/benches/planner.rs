@@ -126,6 +126,9 @@ impl RssView for Counted {
     fn for_each_other_rss<F: FnMut(VehicleId, RssState)>(&self, visit: F) {
         self.0.for_each_other_rss(visit);
     }
+    fn ego_collided_with(&self) -> Option<VehicleId> {
+        self.0.ego_collided_with()
+    }
 }
 
 impl PlanningModel for Counted {

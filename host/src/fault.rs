@@ -67,7 +67,7 @@ impl<const N: usize, const L: usize> FaultTracker<N, L> {
     /// recorded step) ended in; the steps' start states are those recorded.
     #[must_use]
     pub fn judge(&self, crashed: &World<N, L>, config: &RssConfig) -> CrashFault {
-        let Some(partner) = partner(crashed) else {
+        let Some(partner) = crashed.ego_collided_with() else {
             return CrashFault {
                 partner: None,
                 onset: None,
@@ -95,18 +95,6 @@ fn braked<const N: usize, const L: usize>(world: &World<N, L>) -> World<N, L> {
     let mut next = World::blank();
     world.predict_into(&mut next, Action::Slower);
     next
-}
-
-/// The vehicle the ego hit: of the crashed others, the nearest.
-fn partner<const N: usize, const L: usize>(world: &World<N, L>) -> Option<VehicleId> {
-    let ego = world.ego()?;
-    world
-        .vehicles()
-        .iter()
-        .filter(|v| v.crashed && v.id != ego.id)
-        .map(|v| ((v.position - ego.position).norm(), v.id))
-        .min_by(|a, b| a.0.total_cmp(&b.0))
-        .map(|(_, id)| id)
 }
 
 /// SPEC §11's `dangerous` for the ego and `id` in `world`; a crashed

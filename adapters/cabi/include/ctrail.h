@@ -133,7 +133,7 @@ typedef struct ctrail_pose {
 
 typedef struct ctrail_veto { /* 24 bytes: one action the RSS shield vetoed, SPEC §11 */
     uint8_t action;   /* enum ctrail_action */
-    uint8_t reason;   /* 0 it creates an RSS danger, 1 it leaves one worse than SLOWER would */
+    uint8_t reason;   /* 0 it creates an RSS danger, 1 it leaves one worse than SLOWER would, 2 the ego hits the vehicle within the step */
     uint8_t reserved[2];
     uint32_t vehicle; /* the vehicle that caused it */
     float gap_lon, d_lon, gap_lat, d_lat; /* m, after the action: dangerous = both gaps below */

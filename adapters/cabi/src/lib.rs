@@ -376,7 +376,8 @@ pub struct CtrailVeto {
     /// The vetoed action (as [`CtrailPlan::action`]).
     pub action: u8,
     /// 0 the action creates the danger, 1 it leaves an existing one worse
-    /// than `SLOWER` would.
+    /// than `SLOWER` would, 2 the ego collides with the vehicle within
+    /// the step.
     pub reason: u8,
     /// Zero.
     pub reserved: [u8; 2],

@@ -83,7 +83,7 @@ int main(void) {
         CHECK(100, (plan.shield == 1 || plan.shield == 2) && plan.veto_count <= 5);
         for (int k = 0; k < plan.veto_count; k++) {
             const ctrail_veto *v = &plan.vetoes[k];
-            CHECK(101, v->action <= CTRAIL_SLOWER && v->reason <= 1);
+            CHECK(101, v->action <= CTRAIL_SLOWER && v->reason <= 2);
             CHECK(102, v->gap_lon < v->d_lon && v->gap_lat < v->d_lat);
             CHECK(103, plan.shield == 2 || plan.visits[v->action] == 0);
             CHECK(108, k == 0 || v->action > plan.vetoes[k - 1].action);

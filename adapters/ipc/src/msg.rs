@@ -72,7 +72,7 @@ pub enum MsgError {
     /// More vetoes claimed than [`Action::COUNT`], or vetoes with the
     /// shield off.
     VetoCount(u8),
-    /// A veto reason code that is neither 0 (creates) nor 1 (worsens).
+    /// A veto reason code outside 0 (creates), 1 (worsens), 2 (collides).
     VetoReason(u8),
     /// A status code outside 0 ..= 2.
     Status(u8),
@@ -377,7 +377,8 @@ pub struct VetoMsg {
     /// The vetoed action (SPEC §1 index).
     pub action: u8,
     /// 0 the action creates the danger, 1 it leaves an existing one
-    /// worse than `SLOWER` would.
+    /// worse than `SLOWER` would, 2 the ego collides with the vehicle
+    /// within the step.
     pub reason: u8,
     /// Explicit padding, written as zeros.
     pub reserved: [u8; 2],
@@ -1108,11 +1109,11 @@ mod tests {
                 .push(Veto {
                     action: Action::ALL[k],
                     vehicle: u32::MAX - k as u32,
-                    reason: if k % 2 == 0 {
-                        VetoReason::Creates
-                    } else {
-                        VetoReason::Worsens
-                    },
+                    reason: [
+                        VetoReason::Creates,
+                        VetoReason::Worsens,
+                        VetoReason::Collides,
+                    ][k % 3],
                     check: RssCheck {
                         d_lon: k as f32 * 1e30,
                         d_lat: f32::MIN_POSITIVE,
@@ -1215,7 +1216,7 @@ mod tests {
                 },
                 MsgError::VetoCount(1),
             ),
-            (|m| m.vetoes[0].reason = 2, MsgError::VetoReason(2)),
+            (|m| m.vetoes[0].reason = 3, MsgError::VetoReason(3)),
         ];
         for (spoil, expected) in cases {
             let mut m = good;

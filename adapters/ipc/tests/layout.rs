@@ -141,7 +141,7 @@ fn layout() -> Value {
             "rule": ["TrustPuct", "Ucb1"],
             "degraded": [None::<&str>, Some("NoValidAnswer"), Some("LowTrust"), Some("DeadlineMissed")],
             "shield": ["off", "on", "all_vetoed"],
-            "veto_reason": [VetoReason::Creates.name(), VetoReason::Worsens.name()],
+            "veto_reason": ([VetoReason::Creates, VetoReason::Worsens, VetoReason::Collides].map(VetoReason::name)),
             "status": codes(
                 [(Status::Planned, "planned"), (Status::Resent, "resent")]
                     .into_iter()

@@ -421,6 +421,18 @@ impl<const N: usize, const L: usize> RssView for World<N, L> {
             }
         }
     }
+
+    /// Of the crashed others, the nearest to the crashed ego (`None` when
+    /// the ego has not crashed, or hit no vehicle: an obstacle, a wall).
+    fn ego_collided_with(&self) -> Option<VehicleId> {
+        let ego = self.ego().filter(|e| e.crashed)?;
+        self.vehicles()
+            .iter()
+            .filter(|v| v.crashed && v.id != ego.id)
+            .map(|v| ((v.position - ego.position).norm(), v.id))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, id)| id)
+    }
 }
 
 impl<const N: usize, const L: usize> PlanningModel for World<N, L> {
