@@ -79,6 +79,10 @@ pub enum VetoRule {
     /// more dangerous than it stays open.
     #[default]
     NoWorseThanSlower,
+    /// SPEC §11's veto while `SLOWER` leaves no vehicle dangerous (RSS's
+    /// proper response is there); when braking is itself dangerous only
+    /// a predicted collision vetoes, and the search chooses among the rest.
+    WhileBrakingIsSafe,
 }
 
 impl ShieldConfig {
@@ -270,7 +274,9 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
     let mut vetoes = heapless::Vec::new();
     for action in offered.iter() {
         let verdict = if action == Action::Slower {
-            braking
+            braking.filter(|(_, reason, _)| {
+                config.rule != VetoRule::WhileBrakingIsSafe || *reason == VetoReason::Collides
+            })
         } else {
             scratch.clone_from(root);
             scratch.step(action);
@@ -280,6 +286,9 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
                 VetoRule::Literal => verdict,
                 VetoRule::NoWorseThanSlower => verdict.filter(|(_, reason, _)| {
                     *reason == VetoReason::Collides || margin < braking_margin
+                }),
+                VetoRule::WhileBrakingIsSafe => verdict.filter(|(_, reason, _)| {
+                    *reason == VetoReason::Collides || braking_margin == f32::INFINITY
                 }),
             }
         };
@@ -589,6 +598,13 @@ mod tests {
             vetoed(&bounded.unwrap()).as_slice(),
             [(Action::Faster, 1, VetoReason::Worsens)]
         );
+        // Braking is itself dangerous here: only a collision would veto.
+        let aside = shield::<Road, 8>(
+            &world,
+            &mut world.clone(),
+            &with(&config, VetoRule::WhileBrakingIsSafe),
+        );
+        assert_eq!(vetoed(&aside.unwrap()).as_slice(), []);
     }
 
     #[test]
@@ -597,10 +613,14 @@ mod tests {
         // SLOWER leaves none, so nothing is milder than braking.
         let world = road(3, (0.0, 1, 20.0), &[(7, 45.0, 1, 20.0)]);
         let config = RssConfig::default();
-        let [literal, bounded] = [VetoRule::Literal, VetoRule::NoWorseThanSlower].map(|rule| {
-            shield::<Road, 8>(&world, &mut world.clone(), &with(&config, rule)).unwrap()
-        });
+        let [literal, bounded, aside] = [
+            VetoRule::Literal,
+            VetoRule::NoWorseThanSlower,
+            VetoRule::WhileBrakingIsSafe,
+        ]
+        .map(|rule| shield::<Road, 8>(&world, &mut world.clone(), &with(&config, rule)).unwrap());
         assert_eq!(literal, bounded);
+        assert_eq!(literal, aside);
         assert_eq!(
             vetoed(&bounded).as_slice(),
             [(Action::Faster, 7, VetoReason::Creates)]
@@ -634,25 +654,29 @@ mod tests {
     fn a_collision_is_vetoed_even_where_braking_collides_too() {
         // SLOWER cannot brake (25 m/s is the lowest speed) and hits the car
         // ahead, as IDLE and FASTER do; LANE_RIGHT hits the right lane's
-        // car. "No worse than SLOWER" would leave it open; a collision is
-        // vetoed anyway, so only LANE_LEFT, into the empty lane, is left.
+        // car. "No worse than SLOWER" (and "while braking is safe") would
+        // leave it open; a collision is vetoed anyway, so only LANE_LEFT,
+        // into the empty lane, is left.
         let mut world = road(3, (0.0, 1, 25.0), &[(7, 12.0, 1, 15.0), (1, 3.5, 2, 9.0)]);
         world.min_speed = 25.0;
-        let config = with(&RssConfig::default(), VetoRule::NoWorseThanSlower);
-        let report = shield::<Road, 8>(&world, &mut world.clone(), &config).unwrap();
-        assert_eq!(
-            vetoed(&report).as_slice(),
-            [
-                (Action::Idle, 7, VetoReason::Collides),
-                (Action::LaneRight, 1, VetoReason::Collides),
-                (Action::Faster, 7, VetoReason::Collides),
-                (Action::Slower, 7, VetoReason::Collides)
-            ]
-        );
-        assert_eq!(
-            report.allowed(world.actions()),
-            ActionSet::of(&[Action::LaneLeft])
-        );
+        for rule in [VetoRule::NoWorseThanSlower, VetoRule::WhileBrakingIsSafe] {
+            let config = with(&RssConfig::default(), rule);
+            let report = shield::<Road, 8>(&world, &mut world.clone(), &config).unwrap();
+            assert_eq!(
+                vetoed(&report).as_slice(),
+                [
+                    (Action::Idle, 7, VetoReason::Collides),
+                    (Action::LaneRight, 1, VetoReason::Collides),
+                    (Action::Faster, 7, VetoReason::Collides),
+                    (Action::Slower, 7, VetoReason::Collides)
+                ],
+                "{rule:?}"
+            );
+            assert_eq!(
+                report.allowed(world.actions()),
+                ActionSet::of(&[Action::LaneLeft])
+            );
+        }
     }
 
     #[test]
