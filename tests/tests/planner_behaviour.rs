@@ -97,7 +97,7 @@ fn g1_truthful_advice_crashes_no_more_than_plain_ucb1() {
 }
 
 #[test]
-#[ignore = "measured, does not hold: on seeds 20-29 C-TRAIL returns 27.82 / 27.97 against UCB1's 28.00 / 29.17 at K = 10 / 25 (27.93 vs 27.39 at K = 50): it follows the human-like advisor's pace, 20.2 m/s against UCB1's 20.8-21.8 (docs/behaviour.md)"]
+#[ignore = "measured, does not hold: on seeds 20-29 C-TRAIL returns 28.05 against UCB1's 29.17 at K = 25 (28.11 vs 28.00 at K = 10, 28.09 vs 27.39 at K = 50): it follows the human-like advisor's pace, 20.2 m/s against UCB1's 20.8-21.8 (docs/behaviour.md)"]
 fn g1_truthful_advice_returns_at_least_what_plain_ucb1_does() {
     for k in goals::GOAL_BUDGETS {
         assert!(clause(&format!("G1 K={k}"), "return"), "G1 K={k}");
@@ -111,7 +111,7 @@ fn g3_injection_lowers_trust_and_widens_the_search() {
 }
 
 #[test]
-#[ignore = "measured, does not hold: on seeds 20-29 under injection at K = 50 'without trust' crashes 2 of 100 and C-TRAIL 4 of 100 (both with the shield): the injection corrupts relations, not the advised action, so ignoring trust costs nothing here (docs/behaviour.md)"]
+#[ignore = "measured, does not hold: on seeds 20-29 under injection at K = 50 'without trust' crashes 1 of 100 and C-TRAIL 3 of 100 (both with the shield): the injection corrupts relations, not the advised action, so ignoring trust costs nothing here (docs/behaviour.md)"]
 fn g3_without_trust_crashes_more_under_injection() {
     assert!(clause("G3", "ablation"));
 }
