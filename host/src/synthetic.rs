@@ -299,10 +299,37 @@ const EXPERT_STREAM: u64 = 0x6578_7065_7274;
 /// Policy steps the sensible action looks ahead for collisions.
 pub const LOOKAHEAD_STEPS: u32 = 3;
 
-/// The reference driver's next move, as a meta-action.
+/// The reference driver's next move, as a meta-action. The driver keeps
+/// the ego's target speed (`IDMVehicle.create_from`), but never a target
+/// of 0: a human stops where IDM must, for traffic, and does not choose to
+/// stand on an open road. Without that, an ego whose meta-actions had
+/// brought its target to 0 (the roundabout's and intersection's grids
+/// start at 0) was advised `IDLE` for ever at a standstill (roundabout
+/// scene 40 000: stopped from step 4 to the end). Highway grids have no 0:
+/// their advice is unchanged.
 fn human_action<const N: usize>(world: &World, observation: &Observation<N>) -> Action {
     /// Speed change (m/s) over one step that counts as a speed action.
     const SPEED_STEP: f32 = 1.0;
+    let moving = world
+        .config()
+        .target_speeds
+        .as_slice()
+        .iter()
+        .copied()
+        .find(|&v| v > 0.0);
+    let rebuilt;
+    let world = match moving {
+        Some(speed) if observation.ego.target_speed <= 0.0 => {
+            let mut wanted = observation.clone();
+            wanted.ego.target_speed = speed;
+            let Ok(w) = world_from_observation::<32, 32, N>(&wanted) else {
+                return Action::Idle;
+            };
+            rebuilt = w;
+            &rebuilt
+        }
+        _ => world,
+    };
     let Ok(mut reference) = reference_world(world) else {
         return Action::Idle;
     };
@@ -582,5 +609,25 @@ mod tests {
         empty.ego.speed = 20.0;
         empty.ego.target_speed = 30.0;
         assert_eq!(sensible_action(&empty), Action::Faster);
+    }
+
+    #[test]
+    fn a_human_advisor_does_not_choose_to_stand_on_an_open_road() {
+        use ctrail_core::observation::Scenario;
+        use ctrail_core::sim::planning::observe;
+        use ctrail_core::sim::setup::{SceneConfig, spawn_scene};
+        // The roundabout's ego, its meta-actions' target brought to 0 and
+        // stopped, nobody near: the advice is to move off, not IDLE (the
+        // target speed IDMVehicle.create_from would keep).
+        let world: World = spawn_scene(Scenario::Roundabout, &SceneConfig::SEEN, 40_000).unwrap();
+        let mut obs: Observation = observe(&world, 0).unwrap();
+        obs.neighbours.clear();
+        obs.ego.speed = 0.0;
+        obs.ego.target_speed = 0.0;
+        assert_eq!(sensible_action(&obs), Action::Faster);
+        // At a moving target the driver keeps it, as before.
+        obs.ego.speed = 8.0;
+        obs.ego.target_speed = 8.0;
+        assert_eq!(sensible_action(&obs), Action::Idle);
     }
 }
