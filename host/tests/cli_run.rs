@@ -37,6 +37,21 @@ impl Drop for TempDir {
     }
 }
 
+impl TempDir {
+    /// `ctrail run` with `base`, then `flags`, into the folder `name` here,
+    /// asserted to succeed: the folder and the run's stdout.
+    fn run(&self, name: &str, base: &[&str], flags: &[&str]) -> (PathBuf, String) {
+        let dir = self.0.join(name);
+        let mut args = vec!["run"];
+        args.extend_from_slice(base);
+        args.extend_from_slice(flags);
+        let out = ctrail_into(&args, &dir);
+        let (stdout, stderr) = text(&out);
+        assert!(out.status.success(), "{stdout}\n{stderr}");
+        (dir, stdout)
+    }
+}
+
 fn text(out: &Output) -> (String, String) {
     (
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -135,12 +150,7 @@ fn run_with_no_flags_is_offline_and_writes_its_log_and_figures() {
 fn the_shield_is_on_by_default_off_on_request_and_off_in_the_paper_profile() {
     let tmp = TempDir::new("shield");
     let plans_shield = |flags: &[&str], name: &str| {
-        let dir = tmp.0.join(name);
-        let mut args = vec!["run", "--steps", "3", "--seed", "4"];
-        args.extend_from_slice(flags);
-        let out = ctrail_into(&args, &dir);
-        let (stdout, stderr) = text(&out);
-        assert!(out.status.success(), "{stdout}\n{stderr}");
+        let (dir, stdout) = tmp.run(name, &["--steps", "3", "--seed", "4"], flags);
         let summary = stdout.lines().find(|l| l.starts_with("shield ")).unwrap();
         let log = run_json(&dir);
         let shields: Vec<Value> = log["steps"]
@@ -735,11 +745,7 @@ fn veto_marks(svg: &str) -> Vec<(usize, (f64, f64), bool)> {
 fn the_trajectory_figure_marks_the_shields_vetoes_where_the_ego_planned_them() {
     let tmp = TempDir::new("veto-marks");
     let figure = |flags: &[&str], name: &str| {
-        let dir = tmp.0.join(name);
-        let mut args = vec!["run", "--steps", "7", "--seed", "7"];
-        args.extend_from_slice(flags);
-        let out = ctrail_into(&args, &dir);
-        assert!(out.status.success(), "{:?}", text(&out));
+        let (dir, _) = tmp.run(name, &["--steps", "7", "--seed", "7"], flags);
         let svg = std::fs::read_to_string(dir.join("trajectory.svg")).unwrap();
         (run_json(&dir), svg)
     };
