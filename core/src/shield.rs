@@ -85,6 +85,21 @@ pub enum VetoRule {
     WhileBrakingIsSafe,
 }
 
+impl VetoRule {
+    /// Whether SPEC §11's veto of `action` for `reason`, the action leaving
+    /// the ego's worst margin at `margin` and `SLOWER` at `braking`, stands
+    /// under this rule. A predicted collision always does.
+    fn keeps(self, action: Action, reason: VetoReason, margin: f32, braking: f32) -> bool {
+        reason == VetoReason::Collides
+            || match self {
+                VetoRule::Literal => true,
+                // SLOWER is the rule's yardstick: its own veto is SPEC's.
+                VetoRule::NoWorseThanSlower => action == Action::Slower || margin < braking,
+                VetoRule::WhileBrakingIsSafe => braking == f32::INFINITY,
+            }
+    }
+}
+
 impl ShieldConfig {
     /// On in the `ctrail` profile, off in `paper` (the paper has no safety
     /// layer), with SPEC's RSS defaults either way.
@@ -266,32 +281,24 @@ pub fn shield<M: WorldModel + RssView, const K: usize>(
     scratch.clone_from(root);
     scratch.step(Action::Slower);
     let braked = SameDirection::of(&*scratch, within);
+    let hit = braked.ego_collided_with();
     for (id, margin) in &mut dangers {
-        *margin = pair_of(&braked, *id, rss)?.map(|c| margin_of(&braked, *id, &c));
+        *margin = pair_of(&braked, *id, rss)?.map(|c| margin_of(hit, *id, &c));
     }
     let (braking, braking_margin) = worst_danger(&braked, Action::Slower, &dangers, rss)?;
     let offered = root.actions().or_all();
     let mut vetoes = heapless::Vec::new();
     for action in offered.iter() {
-        let verdict = if action == Action::Slower {
-            braking.filter(|(_, reason, _)| {
-                config.rule != VetoRule::WhileBrakingIsSafe || *reason == VetoReason::Collides
-            })
+        let (verdict, margin) = if action == Action::Slower {
+            (braking, braking_margin)
         } else {
             scratch.clone_from(root);
             scratch.step(action);
             let predicted = SameDirection::of(&*scratch, within);
-            let (verdict, margin) = worst_danger(&predicted, action, &dangers, rss)?;
-            match config.rule {
-                VetoRule::Literal => verdict,
-                VetoRule::NoWorseThanSlower => verdict.filter(|(_, reason, _)| {
-                    *reason == VetoReason::Collides || margin < braking_margin
-                }),
-                VetoRule::WhileBrakingIsSafe => verdict.filter(|(_, reason, _)| {
-                    *reason == VetoReason::Collides || braking_margin == f32::INFINITY
-                }),
-            }
+            worst_danger(&predicted, action, &dangers, rss)?
         };
+        let verdict = verdict
+            .filter(|(_, reason, _)| config.rule.keeps(action, *reason, margin, braking_margin));
         if let Some((vehicle, reason, check)) = verdict {
             // One veto per action at most, and at most COUNT actions.
             let _ = vetoes.push(Veto {
@@ -403,7 +410,7 @@ fn worst_danger<M: RssView>(
                 return;
             }
         };
-        let this = margin_of(predicted, id, &after);
+        let this = margin_of(collided, id, &after);
         margin = crate::math::min(margin, this);
         let reason = match dangers.iter().find(|(d, _)| *d == id) {
             _ if collided == Some(id) => VetoReason::Collides,
@@ -425,9 +432,9 @@ fn worst_danger<M: RssView>(
 }
 
 /// The longitudinal margin `gap_lon - d_lon` of the ego's pair with `id`
-/// in `model` (its `check`); minus infinity when the ego hit it.
-fn margin_of<M: RssView>(model: &M, id: VehicleId, check: &RssCheck) -> f32 {
-    if model.ego_collided_with() == Some(id) {
+/// (its `check`); minus infinity when `id` is the vehicle the ego hit.
+fn margin_of(hit: Option<VehicleId>, id: VehicleId, check: &RssCheck) -> f32 {
+    if hit == Some(id) {
         f32::NEG_INFINITY
     } else {
         check.lon_margin()
