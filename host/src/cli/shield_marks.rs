@@ -81,11 +81,10 @@ fn by_vehicle(report: &ShieldReport) -> Vec<(VehicleId, String)> {
     groups
 }
 
-/// A report's label: `LF:2 R:3`.
-#[must_use]
-pub fn label(report: &ShieldReport) -> String {
+/// The label of a report's [`by_vehicle`] groups: `LF:2 R:3`.
+fn label_of(groups: &[(VehicleId, String)]) -> String {
     let mut text = String::new();
-    for (id, initials) in by_vehicle(report) {
+    for (id, initials) in groups {
         if !text.is_empty() {
             text.push(' ');
         }
@@ -127,7 +126,8 @@ pub fn draw(
                 &format!(r#"fill="none" stroke="{VETO}" stroke-width="2" {attrs}"#),
             );
         }
-        let text = label(m.report);
+        let groups = by_vehicle(m.report);
+        let text = label_of(&groups);
         let repeated = previous
             .as_ref()
             .is_some_and(|(step, t)| step + 1 == m.step && *t == text);
@@ -149,7 +149,7 @@ pub fn draw(
                 &format!(r#"fill="{VETO}" class="veto-label" data-step="{}""#, m.step),
             );
         }
-        for (id, _) in by_vehicle(m.report) {
+        for &(id, _) in &groups {
             if tagged.contains(&id) {
                 continue;
             }
@@ -227,7 +227,7 @@ mod tests {
             ],
             false,
         );
-        assert_eq!(label(&r), "LF:2 R:3");
+        assert_eq!(label_of(&by_vehicle(&r)), "LF:2 R:3");
     }
 
     #[test]
