@@ -310,26 +310,18 @@ pub const LOOKAHEAD_STEPS: u32 = 3;
 fn human_action<const N: usize>(world: &World, observation: &Observation<N>) -> Action {
     /// Speed change (m/s) over one step that counts as a speed action.
     const SPEED_STEP: f32 = 1.0;
-    let moving = world
-        .config()
-        .target_speeds
-        .as_slice()
-        .iter()
-        .copied()
-        .find(|&v| v > 0.0);
-    let rebuilt;
-    let world = match moving {
-        Some(speed) if observation.ego.target_speed <= 0.0 => {
+    let rebuilt = match standing_target(world, observation.ego.target_speed) {
+        Some(speed) => {
             let mut wanted = observation.clone();
             wanted.ego.target_speed = speed;
-            let Ok(w) = world_from_observation::<32, 32, N>(&wanted) else {
-                return Action::Idle;
-            };
-            rebuilt = w;
-            &rebuilt
+            match world_from_observation::<32, 32, N>(&wanted) {
+                Ok(w) => Some(w),
+                Err(_) => return Action::Idle,
+            }
         }
-        _ => world,
+        None => None,
     };
+    let world = rebuilt.as_ref().unwrap_or(world);
     let Ok(mut reference) = reference_world(world) else {
         return Action::Idle;
     };
@@ -355,6 +347,15 @@ fn human_action<const N: usize>(world: &World, observation: &Observation<N>) -> 
     } else {
         Action::Idle
     }
+}
+
+/// The target the human-like driver takes instead of the ego's `target`
+/// when that is 0: the grid's lowest moving speed (`None`: keep `target`).
+fn standing_target(world: &World, target: f32) -> Option<f32> {
+    let grid = &world.config().target_speeds;
+    (target <= 0.0)
+        .then(|| grid.as_slice().iter().copied().find(|&v| v > 0.0))
+        .flatten()
 }
 
 fn chance<R: Rng>(rng: &mut R, p: f32) -> bool {
