@@ -229,19 +229,11 @@ impl EpisodeLog {
         self.score.vetoes.unwrap_or(0)
     }
 
-    /// Steps whose plan had at least one action vetoed.
+    /// Steps whose plan had at least one action vetoed (SPEC §11; 0 with
+    /// the shield off): the score's count.
     #[must_use]
-    pub fn veto_cycles(&self) -> usize {
-        self.steps
-            .iter()
-            .filter(|s| {
-                s.cycle
-                    .plan
-                    .shield
-                    .as_ref()
-                    .is_some_and(|r| !r.vetoes.is_empty())
-            })
-            .count()
+    pub fn veto_cycles(&self) -> u32 {
+        self.score.veto_cycles.unwrap_or(0)
     }
 
     /// Steps whose every action was vetoed (the plan was `SLOWER`).

@@ -19,6 +19,7 @@ use ctrail_core::metrics::{
 };
 use ctrail_core::observation::VehicleObservation;
 use ctrail_core::planner::Plan;
+use ctrail_core::shield::ShieldReport;
 use serde::{Deserialize, Serialize};
 
 /// Longest open-loop horizon kept, policy steps (SPEC §9.2's `H` is 5).
@@ -74,6 +75,10 @@ pub struct EpisodeScore {
     /// Root actions the safety shield vetoed over the episode; `None`
     /// without the shield.
     pub vetoes: Option<u32>,
+    /// Planning cycles in which the shield vetoed at least one root action
+    /// (SPEC §11), at most [`EpisodeScore::planning_cycles`]; `None`
+    /// without the shield.
+    pub veto_cycles: Option<u32>,
 }
 
 impl EpisodeScore {
@@ -93,6 +98,12 @@ impl EpisodeScore {
     #[must_use]
     pub fn sr(&self) -> Option<f64> {
         self.open_loop.sr().ok()
+    }
+
+    /// Planning cycles run: one `C_t` in [`EpisodeScore::trust`] each.
+    #[must_use]
+    pub fn planning_cycles(&self) -> u32 {
+        u32::try_from(self.trust.len()).unwrap_or(u32::MAX)
     }
 
     /// The score in lines, for a command's summary: open loop, closed loop,
@@ -150,6 +161,7 @@ pub struct EpisodeScorer {
     degraded: u32,
     at_fault_crashes: Option<u32>,
     vetoes: Option<u32>,
+    veto_cycles: Option<u32>,
 }
 
 impl EpisodeScorer {
@@ -174,6 +186,7 @@ impl EpisodeScorer {
             degraded: 0,
             at_fault_crashes: None,
             vetoes: None,
+            veto_cycles: None,
         }
     }
 
@@ -228,15 +241,18 @@ impl EpisodeScorer {
         if plan.degraded.is_some() {
             self.degraded = self.degraded.saturating_add(1);
         }
-        self.shield(plan);
+        self.shield(plan.shield.as_ref());
     }
 
-    /// The cycle's vetoes (SPEC §11): counted from the first plan the
-    /// shield judged, so an episode without it keeps `None`.
-    fn shield(&mut self, plan: &Plan) {
-        if let Some(report) = &plan.shield {
+    /// The cycle's shield report (SPEC §11): its vetoes, and whether the
+    /// cycle had one. Counted from the first plan the shield judged, so an
+    /// episode without it keeps `None`.
+    fn shield(&mut self, report: Option<&ShieldReport>) {
+        if let Some(report) = report {
             let n = u32::try_from(report.vetoes.len()).unwrap_or(u32::MAX);
             self.vetoes = Some(self.vetoes.unwrap_or(0).saturating_add(n));
+            let vetoed = u32::from(!report.vetoes.is_empty());
+            self.veto_cycles = Some(self.veto_cycles.unwrap_or(0).saturating_add(vetoed));
         }
     }
 
@@ -318,6 +334,7 @@ impl EpisodeScorer {
             degraded: self.degraded,
             at_fault_crashes: self.at_fault_crashes,
             vetoes: self.vetoes,
+            veto_cycles: self.veto_cycles,
         })
     }
 }
@@ -465,6 +482,70 @@ mod tests {
         assert!((score.open_loop.fde_sum - 3.0).abs() < 1e-9);
         assert!((score.open_loop.ade_sum - (1.5 + 1.0)).abs() < 1e-9);
         assert_eq!(score.open_loop.hits, 2);
+    }
+
+    /// A shield report vetoing `actions` (each for vehicle 1).
+    fn report(actions: &[ctrail_core::Action], all_vetoed: bool) -> ShieldReport {
+        use ctrail_core::shield::{Veto, VetoReason};
+        let mut r = ShieldReport {
+            vetoes: heapless::Vec::new(),
+            all_vetoed,
+        };
+        for &action in actions {
+            let pushed = r.vetoes.push(Veto {
+                action,
+                vehicle: 1,
+                reason: VetoReason::Creates,
+                check: ctrail_core::rss::RssCheck::default(),
+            });
+            assert!(pushed.is_ok());
+        }
+        r
+    }
+
+    #[test]
+    fn veto_cycles_count_the_cycles_whose_shield_report_has_a_veto() {
+        use ctrail_core::Action;
+        let reports = [
+            report(&[], false),
+            report(&[Action::Faster], false),
+            report(&[], false),
+            report(
+                &[Action::LaneLeft, Action::LaneRight, Action::Faster],
+                false,
+            ),
+            report(
+                &[
+                    Action::LaneLeft,
+                    Action::Idle,
+                    Action::LaneRight,
+                    Action::Faster,
+                ],
+                true,
+            ),
+        ];
+        let mut s = EpisodeScorer::new(&MetricsConfig::default(), [0.0, 0.0]);
+        for r in &reports {
+            s.shield(Some(r));
+        }
+        let score = s.finish(0, 0.0, None).unwrap_or_default();
+        let with_veto = reports.iter().filter(|r| !r.vetoes.is_empty()).count();
+        assert_eq!(with_veto, 3);
+        assert_eq!(score.veto_cycles, Some(3));
+        // Cycles with several vetoes count once; the vetoes each.
+        assert_eq!(score.vetoes, Some(1 + 3 + 4));
+
+        // Without the shield nothing is counted, not even zero.
+        let mut off = EpisodeScorer::new(&MetricsConfig::default(), [0.0, 0.0]);
+        off.shield(None);
+        let off = off.finish(0, 0.0, None).unwrap_or_default();
+        assert_eq!((off.veto_cycles, off.vetoes), (None, None));
+
+        // A shield that judged cycles but vetoed nothing: zero, not `None`.
+        let mut calm = EpisodeScorer::new(&MetricsConfig::default(), [0.0, 0.0]);
+        calm.shield(Some(&report(&[], false)));
+        let calm = calm.finish(0, 0.0, None).unwrap_or_default();
+        assert_eq!((calm.veto_cycles, calm.vetoes), (Some(0), Some(0)));
     }
 
     #[test]
