@@ -542,6 +542,17 @@ fn eval_writes_the_table_in_the_papers_shape_with_csv_json_and_figures() {
     let csv = std::fs::read_to_string(out_dir.join("eval.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 4 * 2 * 2, "{csv}");
     let header = csv.lines().next().unwrap();
+    // New columns go at the end: the older ones keep their places.
+    assert!(
+        header.ends_with(",cycles,spread,degraded_steps,steps,at_fault_crashes,vetoes,veto_cycles"),
+        "{header}"
+    );
+    // C-TRAIL's profile has the shield on, UCB1 runs without one.
+    for row in csv_rows(&csv) {
+        let has_shield = row["method"] == "ctrail";
+        assert_eq!(!row["veto_cycles"].is_empty(), has_shield, "{row:?}");
+        assert_eq!(!row["vetoes"].is_empty(), has_shield, "{row:?}");
+    }
     for column in [
         "environment",
         "method",
@@ -759,6 +770,11 @@ fn the_trajectory_figure_marks_the_shields_vetoes_where_the_ego_planned_them() {
         }
     }
     assert!(!want.is_empty(), "seed 7 plans with vetoes: {log}");
+    // The score counts exactly those steps.
+    assert_eq!(
+        log["score"]["veto_cycles"].as_u64(),
+        Some(want.len() as u64)
+    );
     let marks = veto_marks(&svg);
     let got: Vec<(usize, bool)> = marks.iter().map(|m| (m.0, m.2)).collect();
     assert_eq!(got, want);
@@ -782,11 +798,29 @@ fn the_trajectory_figure_marks_the_shields_vetoes_where_the_ego_planned_them() {
         (&["--shield", "off"][..], "off"),
         (&["--profile", "paper"][..], "paper"),
     ] {
-        let (_, svg) = figure(flags, name);
+        let (log, svg) = figure(flags, name);
+        assert!(log["score"]["veto_cycles"].is_null(), "{name}");
         assert!(veto_marks(&svg).is_empty(), "{name}");
         assert!(!svg.contains("RSS shield veto"), "{name}");
         assert!(!svg.contains("veto-label"), "{name}");
     }
+}
+
+/// `eval.csv`'s rows, each a map of column to value.
+fn csv_rows(csv: &str) -> Vec<std::collections::BTreeMap<String, String>> {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    lines
+        .map(|l| {
+            let values: Vec<&str> = l.split(',').collect();
+            assert_eq!(values.len(), header.len(), "{l}");
+            header
+                .iter()
+                .zip(values)
+                .map(|(k, v)| ((*k).to_owned(), v.to_owned()))
+                .collect()
+        })
+        .collect()
 }
 
 #[test]
@@ -878,7 +912,68 @@ fn eval_draws_the_shield_on_beside_off_only_for_a_grid_with_such_a_pair() {
             ]
         );
         assert!(on["vetoes"].as_u64().unwrap() > 0, "{on}");
+        // Cycles with a veto: some, at most every cycle, none counted
+        // with the shield off.
+        let veto_cycles = on["veto_cycles"].as_u64().unwrap();
+        assert!(veto_cycles > 0 && veto_cycles <= on["vetoes"].as_u64().unwrap());
+        let share = on["veto_cycle_share"]["mean"].as_f64().unwrap();
+        assert!(share > 0.0 && share <= 1.0, "{on}");
+        assert!(off["veto_cycles"].is_null() && off["veto_cycle_share"].is_null());
     }
+    // eval.csv: a row per seed, the cycles with a veto at the end.
+    let csv = std::fs::read_to_string(out_dir.join("eval.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().ends_with(",vetoes,veto_cycles"));
+    let rows = csv_rows(&csv);
+    assert_eq!(rows.len(), 2 * 2 * 2, "{csv}");
+    for row in &rows {
+        let n = |key: &str| row[key].parse::<u64>().unwrap();
+        if row["shield"] == "on" {
+            let veto_cycles = n("veto_cycles");
+            assert!(
+                veto_cycles <= n("cycles") && veto_cycles <= n("steps"),
+                "{row:?}"
+            );
+            assert!(veto_cycles <= n("vetoes"), "{row:?}");
+            assert_eq!(veto_cycles > 0, n("vetoes") > 0, "{row:?}");
+        } else {
+            assert_eq!(row["shield"], "off");
+            assert!(
+                row["veto_cycles"].is_empty() && row["vetoes"].is_empty(),
+                "{row:?}"
+            );
+        }
+    }
+    // The cell's count is its seeds'.
+    for cell in cells.iter().filter(|c| c["cell"]["shield"] == true) {
+        let of_cell: u64 = rows
+            .iter()
+            .filter(|r| r["shield"] == "on" && cell["cell"]["method"] == r["method"].as_str())
+            .map(|r| r["veto_cycles"].parse::<u64>().unwrap())
+            .sum();
+        assert_eq!(cell["veto_cycles"].as_u64(), Some(of_cell), "{cell}");
+    }
+    // eval.md's goals table (G1 reads this grid): C-TRAIL's share as a
+    // percentage beside its vetoes per episode.
+    let md = std::fs::read_to_string(out_dir.join("eval.md")).unwrap();
+    assert!(
+        md.contains("| vetoes per episode | cycles with a veto (%) |"),
+        "{md}"
+    );
+    let ctrail_on = cells
+        .iter()
+        .find(|c| c["cell"]["method"] == "ctrail" && c["cell"]["shield"] == true)
+        .unwrap();
+    let percent = format!(
+        "{:.1}",
+        100.0 * ctrail_on["veto_cycle_share"]["mean"].as_f64().unwrap()
+    );
+    // The row under the shield table's header and its rule.
+    let mut lines = md
+        .lines()
+        .skip_while(|l| !l.contains("cycles with a veto (%)"));
+    let row = lines.nth(2).unwrap_or_else(|| panic!("{md}"));
+    assert!(row.starts_with("| 10 | "), "{row}");
+    assert_eq!(row.split(" | ").nth(6), Some(percent.as_str()), "{row}");
 
     // The same folder, a grid without a pair: no figure, the old one gone.
     let stdout = eval(&[]);

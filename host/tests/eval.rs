@@ -178,6 +178,12 @@ fn shards_merge_into_the_evaluation_of_one_run() {
     };
     let shuffled = vec![read(&parts[2]), read(&parts[0]), read(&parts[1])];
     let merged = merge(shuffled).unwrap();
+    // C-TRAIL's shield (on in its profile) counted its cycles with a veto,
+    // so the comparison below covers them.
+    assert!(
+        merged.seeds.iter().any(|s| s.veto_cycles().is_some()),
+        "{merged:?}"
+    );
     assert_eq!(
         serde_json::to_string_pretty(&merged).unwrap(),
         serde_json::to_string_pretty(&whole).unwrap()
@@ -277,16 +283,31 @@ fn the_shield_axis_runs_each_planner_with_the_shield_on_and_off() {
             assert!(e.at_fault_crashes <= Some(u32::from(e.crashed)));
         }
         let vetoes: Vec<Option<u32>> = s.episodes.iter().map(|e| e.vetoes).collect();
+        let veto_cycles: Vec<Option<u32>> = s.episodes.iter().map(|e| e.veto_cycles).collect();
         match (s.cell.method, s.cell.shield) {
             (Method::CTrail, Some(true)) => {
                 seen.0 += 1;
                 assert!(vetoes.iter().all(Option::is_some), "{vetoes:?}");
+                for e in &s.episodes {
+                    let (n, cycles) = (e.veto_cycles.unwrap(), e.planning_cycles());
+                    assert!(n <= cycles && cycles <= e.steps, "{e:?}");
+                    // A cycle with a veto has at least one.
+                    assert!(n <= e.vetoes.unwrap(), "{e:?}");
+                    assert_eq!(n > 0, e.vetoes > Some(0), "{e:?}");
+                }
+                let share = s.veto_cycle_share().unwrap();
+                assert!((0.0..=1.0).contains(&share), "{share}");
             }
             (Method::CTrail, Some(false)) => {
                 seen.1 += 1;
                 assert!(vetoes.iter().all(Option::is_none), "{vetoes:?}");
+                assert!(veto_cycles.iter().all(Option::is_none), "{veto_cycles:?}");
+                assert_eq!(s.veto_cycle_share(), None);
             }
-            (Method::ConstantVelocity, None) => assert!(vetoes.iter().all(Option::is_none)),
+            (Method::ConstantVelocity, None) => {
+                assert!(vetoes.iter().all(Option::is_none));
+                assert!(veto_cycles.iter().all(Option::is_none));
+            }
             other => panic!("unexpected cell {other:?}"),
         }
     }

@@ -246,11 +246,12 @@ fn cell_columns(c: &Cell) -> String {
     )
 }
 
-/// `eval.csv`: a row per unit (cell and seed), rates as fractions.
+/// `eval.csv`: a row per unit (cell and seed), rates as fractions; new
+/// columns go at the end, so readers of the older ones keep working.
 #[must_use]
 pub fn csv(eval: &Evaluation) -> String {
     let mut out = String::from(
-        "environment,method,budget,advice,advisor,world_model,shield,aggressive,seed,episodes,crash_rate,off_road_rate,success_rate,return,progress,progress_ref,speed,hard_brakes,ade,fde,sr,cycles,spread,degraded_steps,steps,at_fault_crashes,vetoes\n",
+        "environment,method,budget,advice,advisor,world_model,shield,aggressive,seed,episodes,crash_rate,off_road_rate,success_rate,return,progress,progress_ref,speed,hard_brakes,ade,fde,sr,cycles,spread,degraded_steps,steps,at_fault_crashes,vetoes,veto_cycles\n",
     );
     for s in &eval.seeds {
         let _ = writeln!(out, "{},{}", cell_columns(&s.cell), seed_columns(s));
@@ -260,7 +261,7 @@ pub fn csv(eval: &Evaluation) -> String {
 
 fn seed_columns(s: &SeedResult) -> String {
     format!(
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         s.seed,
         s.episodes.len(),
         num(s.crash_rate()),
@@ -280,6 +281,7 @@ fn seed_columns(s: &SeedResult) -> String {
         s.steps(),
         count(s.at_fault_crashes()),
         count(s.vetoes()),
+        count(s.veto_cycles()),
     )
 }
 

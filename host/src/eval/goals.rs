@@ -410,7 +410,7 @@ pub fn markdown(eval: &Evaluation) -> String {
             returns.join(" | ")
         );
     }
-    md.push_str("\nThe RSS shield (issue 12), C-TRAIL under the same advice: crashes and those the ego caused (at fault), vetoes per episode, and progress (m, mean over seeds):\n\n| K | crashes, shield on | at fault | shield off | at fault | vetoes per episode | progress on | progress off |\n|---|---|---|---|---|---|---|---|\n");
+    md.push_str("\nThe RSS shield (issue 12), C-TRAIL under the same advice: crashes and those the ego caused (at fault), vetoes per episode, the share of planning cycles in which the shield vetoed at least one action (SPEC §11; mean over seeds), and progress (m, mean over seeds):\n\n| K | crashes, shield on | at fault | shield off | at fault | vetoes per episode | cycles with a veto (%) | progress on | progress off |\n|---|---|---|---|---|---|---|---|---|\n");
     for k in GOAL_BUDGETS {
         let on = at.find(Method::CTrail, k, human, Some(true));
         let off = at.find(Method::CTrail, k, human, Some(false));
@@ -430,9 +430,13 @@ pub fn markdown(eval: &Evaluation) -> String {
         let per_episode = on.summary.vetoes.map_or("–".to_owned(), |n| {
             format!("{:.1}", n as f64 / on.summary.episodes.max(1) as f64)
         });
+        let veto_cycles = on
+            .summary
+            .veto_cycle_share
+            .map_or("–".to_owned(), |e| format!("{:.1}", 100.0 * e.mean));
         let _ = writeln!(
             md,
-            "| {k} | {} | {} | {} | {} | {per_episode} | {} | {} |",
+            "| {k} | {} | {} | {} | {} | {per_episode} | {veto_cycles} | {} | {} |",
             on.crashes(),
             fault(&on),
             off.crashes(),

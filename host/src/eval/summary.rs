@@ -163,6 +163,38 @@ impl SeedResult {
         self.optional_sum(|e| e.vetoes)
     }
 
+    /// Planning cycles in which the shield vetoed at least one action, over
+    /// all episodes; `None` with the shield off.
+    #[must_use]
+    pub fn veto_cycles(&self) -> Option<u64> {
+        self.optional_sum(|e| e.veto_cycles)
+    }
+
+    /// Planning cycles over all episodes (one `C_t` each).
+    #[must_use]
+    pub fn planning_cycles(&self) -> u64 {
+        self.episodes
+            .iter()
+            .map(|e| u64::from(e.planning_cycles()))
+            .sum()
+    }
+
+    /// Share of the planning cycles in which the shield vetoed at least one
+    /// action (SPEC §11), a fraction in `[0, 1]`: the seed's cycles with a
+    /// veto over its cycles, of the episodes the shield ran in; `None` with
+    /// the shield off or without a cycle.
+    #[must_use]
+    pub fn veto_cycle_share(&self) -> Option<f64> {
+        let (vetoed, cycles) = self
+            .episodes
+            .iter()
+            .filter_map(|e| e.veto_cycles.map(|n| (n, e.planning_cycles())))
+            .fold((0u64, 0u64), |(v, c), (n, k)| {
+                (v + u64::from(n), c + u64::from(k))
+            });
+        (cycles > 0).then(|| vetoed as f64 / cycles as f64)
+    }
+
     /// A count over all episodes, per episode.
     fn per_episode(&self, total: Option<u64>) -> Option<f64> {
         let n = self.episodes.len();
@@ -227,6 +259,15 @@ pub struct CellSummary {
     /// Shield vetoes over every episode; `None` with the shield off.
     #[serde(default)]
     pub vetoes: Option<u64>,
+    /// Planning cycles with at least one veto, over every episode; `None`
+    /// with the shield off.
+    #[serde(default)]
+    pub veto_cycles: Option<u64>,
+    /// Share of the planning cycles with a veto (SPEC §11), a fraction:
+    /// the mean over seeds of [`SeedResult::veto_cycle_share`]; `None`
+    /// with the shield off.
+    #[serde(default)]
+    pub veto_cycle_share: Option<Estimate>,
 }
 
 impl CellSummary {
@@ -269,6 +310,11 @@ impl CellSummary {
                 .filter_map(|s| s.at_fault_crashes())
                 .reduce(|a, b| a + b),
             vetoes: seeds.iter().filter_map(|s| s.vetoes()).reduce(|a, b| a + b),
+            veto_cycles: seeds
+                .iter()
+                .filter_map(|s| s.veto_cycles())
+                .reduce(|a, b| a + b),
+            veto_cycle_share: est(SeedResult::veto_cycle_share),
         }
     }
 }
@@ -416,4 +462,74 @@ pub fn merge(parts: Vec<Evaluation>) -> Result<Evaluation, MergeError> {
         return Err(MergeError::Units(shard.index));
     }
     Ok(Evaluation::new(grid, backend, None, seeds))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::{Environment, Method, Setting};
+    use ctrail_core::observation::Scenario;
+
+    /// An episode of `cycles` planning cycles, `veto_cycles` of them with
+    /// a veto (`None`: the shield off).
+    fn episode(cycles: usize, veto_cycles: Option<u32>) -> EpisodeScore {
+        EpisodeScore {
+            trust: vec![0.5; cycles],
+            veto_cycles,
+            vetoes: veto_cycles.map(|n| 2 * n),
+            ..EpisodeScore::default()
+        }
+    }
+
+    fn seed(seed: u32, episodes: Vec<EpisodeScore>) -> SeedResult {
+        SeedResult {
+            cell: Cell {
+                environment: Environment::Simulated(Scenario::Highway, Setting::Seen),
+                method: Method::CTrail,
+                budget: Some(10),
+                advice: None,
+                advisor: None,
+                world_model: None,
+                shield: Some(true),
+                aggressive: None,
+            },
+            seed,
+            episodes,
+        }
+    }
+
+    #[test]
+    fn the_veto_cycle_share_is_the_seeds_cycles_with_a_veto_over_its_cycles() {
+        let a = seed(0, vec![episode(8, Some(2)), episode(4, Some(4))]);
+        assert_eq!(a.veto_cycles(), Some(6));
+        assert_eq!(a.planning_cycles(), 12);
+        assert_eq!(a.veto_cycle_share(), Some(0.5));
+        // Pooled over the cycles, not the mean of the episodes' shares.
+        let b = seed(1, vec![episode(10, Some(1)), episode(30, Some(0))]);
+        assert_eq!(b.veto_cycle_share(), Some(1.0 / 40.0));
+        // The shield off: no count and no share; no cycle: no share.
+        let off = seed(2, vec![episode(8, None)]);
+        assert_eq!((off.veto_cycles(), off.veto_cycle_share()), (None, None));
+        let empty = seed(3, vec![episode(0, Some(0))]);
+        assert_eq!(
+            (empty.veto_cycles(), empty.veto_cycle_share()),
+            (Some(0), None)
+        );
+
+        let cell = CellSummary::of(a.cell, &[&a, &b]);
+        assert_eq!(cell.veto_cycles, Some(7));
+        let share = cell
+            .veto_cycle_share
+            .map_or((f64::NAN, 0), |e| (e.mean, e.samples));
+        assert!(
+            (share.0 - (0.5 + 1.0 / 40.0) / 2.0).abs() < 1e-12,
+            "{share:?}"
+        );
+        assert_eq!(share.1, 2);
+        let cell_off = CellSummary::of(off.cell, &[&off]);
+        assert_eq!(
+            (cell_off.veto_cycles, cell_off.veto_cycle_share),
+            (None, None)
+        );
+    }
 }
