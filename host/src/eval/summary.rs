@@ -180,18 +180,14 @@ impl SeedResult {
     }
 
     /// Share of the planning cycles in which the shield vetoed at least one
-    /// action (SPEC §11), a fraction in `[0, 1]`: the seed's cycles with a
-    /// veto over its cycles, of the episodes the shield ran in; `None` with
-    /// the shield off or without a cycle.
+    /// action (SPEC §11), a fraction in `[0, 1]`: [`SeedResult::veto_cycles`]
+    /// over [`SeedResult::planning_cycles`] (the shield is a cell's axis, so
+    /// it ran in every episode of the seed or in none); `None` with the
+    /// shield off or without a cycle.
     #[must_use]
     pub fn veto_cycle_share(&self) -> Option<f64> {
-        let (vetoed, cycles) = self
-            .episodes
-            .iter()
-            .filter_map(|e| e.veto_cycles.map(|n| (n, e.planning_cycles())))
-            .fold((0u64, 0u64), |(v, c), (n, k)| {
-                (v + u64::from(n), c + u64::from(k))
-            });
+        let vetoed = self.veto_cycles()?;
+        let cycles = self.planning_cycles();
         (cycles > 0).then(|| vetoed as f64 / cycles as f64)
     }
 
